@@ -1,0 +1,36 @@
+# One entry point for a new user: `make repro` runs the pipeline, `make test` the tests.
+# Both build the virtual environment first when it is missing or older than the lock.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+HOST ?= 127.0.0.1
+PORT ?= 5000
+
+.PHONY: setup repro test ui bench clean-env
+
+setup: $(STAMP)
+
+# torch is installed on its own first so that no other package can pull a CUDA build.
+$(STAMP): requirements.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -r requirements.lock
+	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+repro: setup
+	$(BIN)/dvc repro
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+ui: setup
+	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db \
+		--default-artifact-root $(CURDIR)/mlartifacts --host $(HOST) --port $(PORT)
+
+bench: setup
+	$(BIN)/python benchmarks/speed.py
+
+clean-env:
+	rm -rf $(VENV)

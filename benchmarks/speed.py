@@ -1,0 +1,131 @@
+"""Prints JSON: training throughput, FLOPs, share of the matmul peak, forecast latency, peak RSS.
+
+    python benchmarks/speed.py [--threads 2] [--batch-size 64] [--seconds 10]
+
+The Table 1 model on random data of the real shapes (IMU (B, 100, 6), DVL (B, 3, 3)),
+trained with Adam + MSE. This machine's VMs stall now and then for milliseconds, so step
+times are reported as medians as well as the plain mean throughput.
+"""
+
+import argparse
+import json
+import platform
+import resource
+import statistics
+import time
+
+import torch
+import torch.nn.functional as F
+from torch.nn.attention import SDPBackend, sdpa_kernel
+from torch.utils.flop_counter import FlopCounterMode
+
+from stbeamsnet.model import ModelConfig, STBeamsNet, count_parameters
+
+IMU_LEN, IMU_CH, DVL_LEN, DVL_CH = 100, 6, 3, 3
+
+
+def random_batch(B: int, g: torch.Generator):
+    """Returns random normalised IMU windows, past DVL vectors and targets for B samples."""
+    imu = torch.randn(B, IMU_LEN, IMU_CH, generator=g)
+    dvl = torch.randn(B, DVL_LEN, DVL_CH, generator=g)
+    return imu, dvl, torch.randn(B, 3, generator=g)
+
+
+def count_flops(model, imu, dvl, y) -> tuple[int, int]:
+    """Returns the FLOPs of one forward and of one forward + backward on this batch."""
+    # FlopCounterMode has no formula for the CPU flash-attention kernels and counts them as
+    # zero; the math backend runs the same attention as matmuls that it does count.
+    with sdpa_kernel(SDPBackend.MATH):
+        with FlopCounterMode(display=False) as fc:
+            model(imu, dvl)
+        fwd = fc.get_total_flops()
+        with FlopCounterMode(display=False) as fc:
+            F.mse_loss(model(imu, dvl), y).backward()
+    model.zero_grad(set_to_none=True)
+    return fwd, fc.get_total_flops()
+
+
+def time_calls(f, seconds: float, warmup: int = 5) -> list[float]:
+    """Returns the durations [s] of repeated calls of f over about `seconds`, after warm-up."""
+    for _ in range(warmup):
+        f()
+    times, t_end = [], time.perf_counter() + seconds
+    while time.perf_counter() < t_end:
+        t0 = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t0)
+    return times
+
+
+def train_step_times(model, imu, dvl, y, seconds: float, fused: bool) -> list[float]:
+    """Returns the durations [s] of Adam + MSE training steps."""
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3, fused=fused)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        F.mse_loss(model(imu, dvl), y).backward()
+        opt.step()
+
+    return time_calls(step, seconds)
+
+
+def matmul_flops(seconds: float) -> dict[int, float]:
+    """Returns the dense float32 matmul FLOP/s (median call) for square sizes 1024..2048."""
+    rates = {}
+    for n in (1024, 1536, 2048):
+        a, b = torch.randn(n, n), torch.randn(n, n)
+        rates[n] = 2 * n**3 / statistics.median(time_calls(lambda: a @ b, seconds / 3, warmup=2))
+    return rates
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--threads", type=int, default=torch.get_num_threads())
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--seconds", type=float, default=10.0, help="length of each measurement")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(0)
+    B = args.batch_size
+
+    model = STBeamsNet(ModelConfig(), IMU_LEN, IMU_CH, DVL_LEN, DVL_CH)
+    imu, dvl, y = random_batch(B, g)
+    fwd, fwd_bwd = count_flops(model, imu, dvl, y)
+    flops_per_sample = fwd_bwd / B
+    mm = matmul_flops(args.seconds)
+    mm_peak = max(mm.values())
+    fused = train_step_times(model, imu, dvl, y, args.seconds, fused=True)
+    plain = train_step_times(model, imu, dvl, y, args.seconds / 2, fused=False)
+    med = statistics.median(fused)
+    achieved = flops_per_sample * B / med
+
+    model.eval()
+    imu1, dvl1, _ = random_batch(1, g)
+    torch.set_num_threads(1)
+    with torch.inference_mode():
+        lat = time_calls(lambda: model(imu1, dvl1), args.seconds / 2, warmup=50)
+    torch.set_num_threads(args.threads)
+
+    print(json.dumps({
+        "machine": f"{platform.machine()}, {torch.get_num_threads()} threads",
+        "torch": torch.__version__,
+        "batch_size": B,
+        "parameters": count_parameters(model),
+        "train_samples_per_s": round(B * len(fused) / sum(fused), 1),
+        "train_samples_per_s_median_step": round(B / med, 1),
+        "train_step_ms_median": round(1e3 * med, 2),
+        "train_samples_per_s_median_step_unfused_adam": round(B / statistics.median(plain), 1),
+        "flops_per_sample_forward": fwd // B,
+        "flops_per_sample_train_step": fwd_bwd // B,
+        "achieved_gflops": round(achieved / 1e9, 1),
+        "matmul_gflops": {str(n): round(r / 1e9, 1) for n, r in mm.items()},
+        "achieved_over_matmul_peak": round(achieved / mm_peak, 3),
+        "forecast_latency_ms_1thread_median": round(1e3 * statistics.median(lat), 3),
+        "forecast_latency_ms_1thread_p90": round(1e3 * sorted(lat)[int(0.9 * len(lat))], 3),
+        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+    }, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,109 @@
+# The Hydra tree is the one source of truth for parameters. `params.yaml` is its composition
+# (python -m stbeamsnet.config --write, or `dvc exp run -S key=value`); a test keeps them equal.
+defaults:
+  - _self_
+  - profile: default
+
+seed: 42
+profile_name: default     # set by the chosen conf/profile/<name>.yaml
+
+data:
+  raw_dir: data/raw       # a folder of TrajectoryK/ missions; ../shared/data/snapir-akit for the real logs
+
+paths:
+  simulated: data/raw
+  ingested: data/ingested
+  dataset: data/dataset
+  split: data/split
+  models: models
+  predictions: reports/predictions
+  metrics: reports/metrics.json
+  fold_metrics: reports/fold_metrics
+  tuning: reports/tuning
+  figures: reports/figures
+
+simulate:                 # any field of stbeamsnet.simulate.SimConfig may be set here (++simulate.key=...)
+  n_missions: 9
+  duration_s: 400.0
+
+calibrate:                # python -m pipeline.calibrate: simulated vs real statistics
+  real_dir: ../shared/data/snapir-akit
+  sim_dir: null           # null: simulate the current simulate.* into a temporary folder
+  out_json: reports/calibration.json
+  out_md: reports/calibration.md
+
+ingest:
+  window: 100             # IMU samples per DVL interval (100 Hz IMU, 1 Hz DVL)
+  max_imu_gap_s: 0.05
+  min_epochs: 10
+
+dataset:
+  n_past: 3               # n previous measured DVL vectors fed to every method
+  train_on: all           # all: every epoch with n measured predecessors; outage: only outage epochs
+  noise:                  # unit-under-test DVL error, applied per beam (paper, Sec. Dataset)
+    theta_deg: 20.0       # beam tilt of the "x" configuration
+    scale_factor: 0.007   # 0.7 %
+    bias_mps: 0.0001
+    std_mps: 0.042
+
+outage:
+  period_s: 4             # the DVL vector is removed every period_s seconds
+  length_s: 1             # consecutive missing epochs per outage
+
+split:
+  test_missions: [Trajectory1, Trajectory2, Trajectory3, Trajectory4, Trajectory5, Trajectory6, Trajectory7, Trajectory8, Trajectory9]
+  n_val: 1                # validation missions for early stopping, taken from the training missions
+
+model:                    # Table 1
+  alpha: 2
+  beta: 1
+  gamma: 1
+  D: 128
+  h: 8
+  ffe: 256
+  b: 2
+  k: 3
+
+train:
+  fold: all               # a test mission, or all (Hydra sweeps); DVC runs one stage per fold
+  lr: 0.001
+  batch_size: 64
+  max_epochs: 30
+  patience: 5             # early stopping on the validation loss
+  threads: 2
+  resume: true            # continue an interrupted fold from its last checkpoint
+  target: residual        # what the network regresses: residual (v - MA of the past) or velocity
+
+mlflow:
+  tracking_uri: null      # null: sqlite:///<repo>/mlflow.db
+  experiment: st-beamsnet
+
+tune:                     # docs/tuning.md
+  fold: Trajectory1       # tune inside this fold's training missions (fit + validation); its test mission scores once
+  n_trials: 6             # finished trials the study holds in total; raising it continues the study
+  max_epochs: 8           # per trial (patience and batch size from train.*)
+  storage: null           # null: ${paths.tuning}/study.db; a *.log path: journal file; or an Optuna URL (postgresql://...)
+  study_name: st-beamsnet # prefix; the rest is fold + hash of what decides a trial (space, data, settings)
+  tpe_startup_trials: 10  # random trials before TPE models the results
+  prune_startup_trials: 2 # trials finished before any is pruned (median rule)
+  prune_warmup_epochs: 2  # epochs every trial gets before it may be pruned
+  heartbeat_s: 10         # SQL storages: a trial silent for 2x this long (its machine died) is retried
+  worker: false           # true: an extra process that only runs trials of the study
+  space:                  # [low, high] ranges for alpha, beta, b, k, lr (log); choices for D, h, ffe; null: keep model.*
+    alpha: [1, 3]         # capped to the patches of the DVL branch (n_past vectors)
+    beta: [1, 2]          # capped at the trial's alpha
+    D: [32, 64, 128]
+    h: [2, 4, 8]          # only divisors of the trial's D are drawn
+    ffe: [64, 128, 256]
+    b: [1, 3]
+    k: [1, 4]
+    lr: [0.0003, 0.003]
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:job.num}

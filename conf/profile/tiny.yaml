@@ -1,0 +1,30 @@
+# @package _global_
+# The whole pipeline in under two minutes on 2 cores: tests and checks use it.
+profile_name: tiny
+simulate:
+  n_missions: 3
+  duration_s: 80.0
+split:
+  test_missions: [Trajectory1, Trajectory2, Trajectory3]
+model:
+  D: 16
+  h: 2
+  ffe: 32
+  b: 1
+  k: 1
+train:
+  batch_size: 32
+  max_epochs: 2
+  patience: 1
+tune:                     # a study of seconds
+  n_trials: 3
+  max_epochs: 1
+  space:
+    alpha: [1, 2]
+    beta: [1, 1]
+    D: [8, 16]
+    h: [1, 2]
+    ffe: [16, 32]
+    b: [1, 1]
+    k: [1, 2]
+    lr: [0.001, 0.003]

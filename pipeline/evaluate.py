@@ -1,0 +1,27 @@
+"""DVC stage `evaluate`: reports/metrics.json from every fold's predictions, logged to the parent run."""
+from pathlib import Path
+
+import hydra
+
+from stbeamsnet import tracking
+from stbeamsnet.config import plain
+from stbeamsnet.experiment import evaluate
+from stbeamsnet.io import one_line_errors
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+@one_line_errors
+def main(cfg) -> None:
+    metrics = evaluate(Path(cfg.paths.predictions), list(cfg.split.test_missions), Path(cfg.paths.metrics))
+    mlflow_client = tracking.client(cfg.mlflow.tracking_uri)
+    exp_id = tracking.experiment_id(mlflow_client, cfg.mlflow.experiment)
+    parent = tracking.parent_run(mlflow_client, exp_id, plain(cfg), None, f"pipeline ({cfg.profile_name})")
+    tracking.log_metrics(mlflow_client, parent, metrics["overall"], prefix="overall.")
+    mlflow_client.log_artifact(parent, cfg.paths.metrics)
+    mlflow_client.set_terminated(parent)
+    for method, m in metrics["overall"].items():
+        print(f"evaluate: {method:12s} rmse {m['rmse']:.4f} m/s  ({m['rmse_pct']:.2f} %)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,50 @@
+"""DVC stage `train` (one per fold) and Hydra sweeps: `python -m pipeline.train -m model.D=32,64`.
+
+Run by DVC, the fold's outs go to their fixed paths. In a Hydra multirun they go to the job's own
+folder under outputs/multirun/, so a sweep never touches the DVC outs.
+"""
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
+
+from stbeamsnet.config import plain, to_dataclass
+from stbeamsnet.experiment import FoldOutputs, Tracking, evaluate, read_stats, run_fold
+from stbeamsnet.io import one_line_errors
+from stbeamsnet.model import ModelConfig
+from stbeamsnet.splits import read_folds
+from stbeamsnet.training import TrainConfig
+from stbeamsnet.windows import load
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+@one_line_errors
+def main(cfg) -> None:
+    model = to_dataclass(ModelConfig, cfg.model, "model")
+    train = to_dataclass(TrainConfig, cfg.train, "train")
+    folds = read_folds(Path(cfg.paths.split))
+    if train.fold != "all" and train.fold not in folds:
+        raise ValueError(f"train.fold: {train.fold} is not a fold (have: {', '.join(folds)}, all)")
+    names = list(folds) if train.fold == "all" else [train.fold]
+    hydra_cfg = HydraConfig.get()
+    sweep = hydra_cfg.mode == RunMode.MULTIRUN
+    root = Path(hydra_cfg.runtime.output_dir) if sweep else Path(".")
+    overrides = " ".join(hydra_cfg.overrides.task)
+    track = Tracking(uri=cfg.mlflow.tracking_uri, experiment=cfg.mlflow.experiment,
+                     parent_name=f"sweep {overrides}" if sweep else f"pipeline ({cfg.profile_name})",
+                     params=plain(cfg))
+    samples = load(Path(cfg.paths.dataset) / "samples.npz")
+    for name in names:
+        outputs = FoldOutputs(model_dir=root / cfg.paths.models / name,
+                              predictions=root / cfg.paths.predictions / f"{name}.csv",
+                              metrics=root / cfg.paths.fold_metrics / f"{name}.json")
+        metrics = run_fold(samples, folds[name], read_stats(Path(cfg.paths.split), name), model, train, cfg.seed,
+                           cfg.dataset.train_on, outputs, track)
+        print(f"train {name}: " + ", ".join(f"{m} rmse {v['rmse']:.4f}" for m, v in metrics.items()))
+    if sweep:
+        evaluate(root / cfg.paths.predictions, names, root / cfg.paths.metrics)
+
+
+if __name__ == "__main__":
+    main()

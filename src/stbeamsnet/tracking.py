@@ -1,0 +1,132 @@
+"""MLflow: one SQLite store `mlflow.db` at the repository root, artifacts in `mlartifacts/` beside it.
+
+Every pipeline execution gets a parent run; each fold's training is a child run inside it. The
+folds run as separate DVC stages (separate processes), so a parent is found again by a key: the
+hash of the configuration (all but the fold) and the git commit. A fold that already has a child
+in the newest parent with that key starts a new parent: a new execution.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+from pathlib import Path
+
+from stbeamsnet.config import repo_root
+
+PARENT_KEY = "stbeamsnet.parent_key"
+ROLE = "stbeamsnet.role"
+
+
+def tracking_uri(uri: str | None = None) -> str:
+    """Return the tracking URI: `uri` as given, else the absolute SQLite store at the repository root."""
+    return uri or f"sqlite:///{repo_root() / 'mlflow.db'}"
+
+
+def check_reachable(uri: str) -> None:
+    """Raise ValueError naming mlflow.tracking_uri when the store cannot be opened within seconds."""
+    import mlflow
+
+    if uri.startswith("sqlite:///"):
+        folder = Path(uri[len("sqlite:///"):]).parent
+        if not folder.is_dir():
+            raise ValueError(f"mlflow.tracking_uri: folder {folder} does not exist")
+        return
+    if uri.startswith(("http://", "https://")):
+        import urllib.request
+
+        try:
+            urllib.request.urlopen(uri.rstrip("/") + "/health", timeout=3)
+        except Exception as err:  # noqa: BLE001 - any failure means unreachable
+            raise ValueError(f"mlflow.tracking_uri: {uri} is unreachable ({err})") from None
+        return
+    mlflow.set_tracking_uri(uri)
+
+
+def git_commit() -> str:
+    """Return the current git commit, with '+dirty' when the work tree has changes, or 'unknown'."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                check=True, cwd=repo_root()).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, cwd=repo_root()).stdout.strip()
+        return commit + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def flatten(params: dict, prefix: str = "") -> dict[str, str]:
+    """Return nested params as {"a.b": "value"} strings, as MLflow stores them."""
+    flat = {}
+    for key, value in params.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(flatten(value, name + "."))
+        else:
+            flat[name] = json.dumps(value) if isinstance(value, (list, tuple)) else str(value)
+    return flat
+
+
+def client(uri: str | None = None):
+    """Return an MlflowClient on the tracking store."""
+    from mlflow.tracking import MlflowClient
+
+    return MlflowClient(tracking_uri=tracking_uri(uri))
+
+
+def experiment_id(mlflow_client, name: str) -> str:
+    """Return the id of experiment `name`, created with its artifacts beside the store if missing."""
+    found = mlflow_client.get_experiment_by_name(name)
+    if found is not None:
+        return found.experiment_id
+    artifacts = (repo_root() / "mlartifacts" / name).as_uri()
+    return mlflow_client.create_experiment(name, artifact_location=artifacts)
+
+
+def parent_key(params: dict) -> str:
+    """Return the key that groups the folds of one pipeline execution."""
+    rest = {k: v for k, v in params.items() if k != "train"}
+    rest["train"] = {k: v for k, v in params.get("train", {}).items() if k != "fold"}
+    text = json.dumps(rest, sort_keys=True) + git_commit()
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def parent_run(mlflow_client, exp_id: str, params: dict, fold: str | None, name: str) -> str:
+    """Return the id of the parent run for this execution, creating it when needed."""
+    key = parent_key(params)
+    found = mlflow_client.search_runs([exp_id], filter_string=f"tags.`{PARENT_KEY}` = '{key}'",
+                                      order_by=["attributes.start_time DESC"], max_results=1)
+    if found:
+        run_id = found[0].info.run_id
+        if fold is None or not mlflow_client.search_runs(
+                [exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{run_id}' and params.fold = '{fold}'"):
+            return run_id
+    run = mlflow_client.create_run(exp_id, run_name=name, tags={PARENT_KEY: key, ROLE: "parent"})
+    for k, v in flatten(params).items():
+        mlflow_client.log_param(run.info.run_id, k, v)
+    mlflow_client.log_param(run.info.run_id, "git_commit", git_commit())
+    return run.info.run_id
+
+
+def child_run(mlflow_client, exp_id: str, parent_id: str, name: str, params: dict, tags: dict | None = None) -> str:
+    """Return the id of a new run nested in `parent_id` with `params` logged."""
+    run = mlflow_client.create_run(exp_id, run_name=name,
+                                   tags={"mlflow.parentRunId": parent_id, ROLE: "child", **(tags or {})})
+    mlflow_client.log_batch(run.info.run_id, params=[_param(k, v) for k, v in flatten(params).items()])
+    return run.info.run_id
+
+
+def _param(key: str, value: str):
+    from mlflow.entities import Param
+
+    return Param(key, value[:6000])
+
+
+def log_metrics(mlflow_client, run_id: str, metrics: dict, prefix: str = "") -> None:
+    """Log nested numeric metrics as flat `prefix.a.b` names."""
+    from mlflow.entities import Metric
+    import time
+
+    now = int(time.time() * 1000)
+    flat = {k: float(v) for k, v in flatten(metrics, prefix).items()}
+    mlflow_client.log_batch(run_id, metrics=[Metric(k.replace("/", "_"), v, now, 0) for k, v in flat.items()])

@@ -1,0 +1,49 @@
+from dataclasses import dataclass
+
+import pytest
+
+from stbeamsnet.config import ConfigError, compose, load_params, plain, to_dataclass
+from stbeamsnet.windows import DatasetConfig
+
+
+def test_params_yaml_is_the_composition_of_conf():
+    assert load_params() == plain(compose()), "params.yaml is stale: run python -m stbeamsnet.config"
+
+
+def test_profiles_change_what_they_claim():
+    tiny = plain(compose(["profile=tiny"]))
+    paper = plain(compose(["profile=paper"]))
+    assert tiny["profile_name"] == "tiny" and tiny["simulate"]["n_missions"] == 3
+    assert len(tiny["split"]["test_missions"]) == tiny["simulate"]["n_missions"]
+    assert paper["simulate"]["duration_s"] * paper["simulate"]["n_missions"] == pytest.approx(13887, abs=10)
+    assert paper["model"] == {"alpha": 2, "beta": 1, "gamma": 1, "D": 128, "h": 8, "ffe": 256, "b": 2, "k": 3}
+
+
+def test_override_reaches_the_composition():
+    assert plain(compose(["model.D=64"]))["model"]["D"] == 64
+
+
+@dataclass(frozen=True)
+class Inner:
+    std_mps: float = 1.0
+
+
+@dataclass(frozen=True)
+class Outer:
+    n: int = 3
+    inner: Inner = Inner()
+
+
+def test_to_dataclass_converts_and_rejects():
+    assert to_dataclass(Outer, {"n": 4, "inner": {"std_mps": 2}}, "x") == Outer(4, Inner(2.0))
+    with pytest.raises(ConfigError, match=r"x\.nn: unknown key"):
+        to_dataclass(Outer, {"nn": 4}, "x")
+    with pytest.raises(ConfigError, match=r"x\.n: expected int, got 'three'"):
+        to_dataclass(Outer, {"n": "three"}, "x")
+    with pytest.raises(ConfigError, match=r"x\.inner\.std_mps: expected float"):
+        to_dataclass(Outer, {"inner": {"std_mps": "big"}}, "x")
+
+
+def test_dataset_section_of_conf_is_a_valid_dataclass():
+    cfg = compose()
+    assert to_dataclass(DatasetConfig, cfg.dataset, "dataset").noise.std_mps == 0.042
