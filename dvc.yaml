@@ -76,7 +76,8 @@ stages:
         - train.target
         - dataset.train_on
       outs:
-        - ${paths.models}/${item}
+        - ${paths.models}/${item}:
+            persist: true   # an interrupted fold resumes from its last checkpoint (train.resume)
         - ${paths.predictions}/${item}.csv
         - ${paths.fold_metrics}/${item}.json:
             cache: false
@@ -92,3 +93,100 @@ stages:
     metrics:
       - ${paths.metrics}:
           cache: false
+
+  tune:                   # docs/tuning.md: a study inside tune.fold's training missions, scored once on its test mission
+    cmd: python -m pipeline.tune ${CFG}
+    deps:
+      - ${paths.dataset}
+      - ${paths.split}
+      - ${paths.fold_metrics}/${tune.fold}.json
+      - pipeline/tune.py
+      - src/stbeamsnet/tuning.py
+      - src/stbeamsnet/experiment.py
+      - src/stbeamsnet/training.py
+      - src/stbeamsnet/model.py
+      - src/stbeamsnet/blocks.py
+      - src/stbeamsnet/baselines.py
+    params:
+      - seed
+      - tune
+      - model
+      - train.lr
+      - train.batch_size
+      - train.max_epochs
+      - train.patience
+      - train.target
+      - dataset.train_on
+    outs:
+      - ${paths.tuning}/study.db:
+          persist: true   # the study survives `dvc repro`: a rerun continues it
+          cache: false
+      - ${paths.tuning}/best_params.yaml:
+          cache: false
+      - ${paths.tuning}/trials.csv:
+          cache: false
+      - ${paths.models}/tuned:
+          persist: true   # an interrupted final training resumes (train.resume)
+    metrics:
+      - ${paths.tuning}/summary.json:
+          cache: false
+    plots:
+      - ${paths.figures}/tuning_history.png:
+          cache: false
+      - ${paths.figures}/tuning_importance.png:
+          cache: false
+
+  report:
+    cmd: python -m pipeline.report ${CFG}
+    deps:
+      - ${paths.metrics}
+      - ${paths.predictions}
+      - ${paths.dataset}
+      - ${paths.tuning}/summary.json        # the tune stage's outputs: the report comes last
+      - ${paths.tuning}/best_params.yaml
+      - ${paths.tuning}/trials.csv
+      - ${paths.figures}/tuning_importance.png
+      - ${paths.figures}/tuning_history.png
+      - pipeline/report.py
+      - src/stbeamsnet/report.py
+      - src/stbeamsnet/plots.py
+      - src/stbeamsnet/metrics.py
+    params:
+      - seed
+      - profile_name
+      - data.raw_dir
+      - model
+      - train.lr
+    outs:                 # cache: false, so the report is committed to git and readable on the forge
+      - reports/report.md:
+          cache: false
+      - reports/report.html:
+          cache: false
+      - reports/plots:
+          cache: false
+    metrics:
+      - reports/comparison.json:
+          cache: false
+    plots:
+      - ${paths.figures}/error_density.png:
+          cache: false
+      - ${paths.figures}/traces:
+          cache: false
+
+plots:                    # `dvc plots show`: the report's CSVs, beside its figures above
+  - speed_error_density:
+      title: Speed error density at the outage epochs (Fig. 4)
+      template: linear
+      x: error_mps
+      y:
+        reports/plots/error_density.csv: [st_beamsnet, ma]
+      x_label: speed error |v_forecast| - |v_true| [m/s]
+      y_label: probability density
+  - outage_speed:
+      title: Speed at the outage epochs of every test mission
+      template: linear
+      x: sample
+      y:
+        reports/plots/speed.csv: [truth, st_beamsnet, ma]
+      x_label: scored outage epoch (test missions one after the other)
+      y_label: speed [m/s]

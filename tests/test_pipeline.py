@@ -2,9 +2,11 @@
 import json
 import os
 import shutil
+import signal
 import sqlite3
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -100,3 +102,46 @@ def test_mlflow_has_a_parent_with_one_child_per_fold(tiny):
     assert len(parents) == 1
     assert [c[0] for c in children] == [parents[0][0]] * len(params["split"]["test_missions"])
     assert epochs >= len(params["split"]["test_missions"])
+
+
+REAL = ROOT.parent / "shared" / "data" / "snapir-akit"
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="the real Snapir logs (../shared/data/snapir-akit) are not here")
+def test_real_logs_run_end_to_end_through_the_documented_override(tmp_path):
+    raw = tmp_path / "real"
+    raw.mkdir()
+    for k in (1, 2, 3):  # links, not copies: the real logs stay where they are
+        (raw / f"Trajectory{k}").symlink_to(REAL / f"Trajectory{k}")
+    project = make_project(tmp_path / "project", ["profile=tiny", f"data.raw_dir={raw}"])
+    log = dvc(project, "repro")
+    assert "Running stage 'ingest'" in log
+    summary = json.loads((project / "data/dataset/summary.json").read_text())
+    assert [m["mission"] for m in summary["missions"]] == ["Trajectory1", "Trajectory2", "Trajectory3"]
+    assert all(m["epochs"] == 399 for m in summary["missions"])
+    metrics = json.loads((project / "reports/metrics.json").read_text())
+    assert sorted(metrics["folds"]) == ["Trajectory1", "Trajectory2", "Trajectory3"]
+    # The clean real DVL is the target: MA's error on it is that of the real README's range and noise.
+    assert 0.03 < metrics["overall"]["ma"]["rmse"] < 0.3
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tmp_path, sig):
+    project = make_project(tmp_path, ["profile=tiny"])
+    dvc(project, "repro", "split")
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    proc = subprocess.Popen([sys.executable, "-m", "dvc", "repro"], cwd=project, env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = project / "models" / "Trajectory1" / "last.ckpt"
+    deadline = time.time() + 120
+    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, sig)
+    proc.wait(timeout=60)
+    assert not (project / "reports" / "metrics.json").exists()
+    status = dvc(project, "status")
+    assert "train@Trajectory1" in status  # DVC does not take the killed fold as done
+    log = dvc(project, "repro")
+    assert "Running stage 'train@Trajectory1'" in log
+    uninterrupted, _ = tiny
+    assert (project / "reports/metrics.json").read_text() == (uninterrupted / "reports/metrics.json").read_text()

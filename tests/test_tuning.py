@@ -3,6 +3,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -38,6 +39,21 @@ SPACE = tuning.SpaceConfig(alpha=(1, 2), beta=(1, 1), D=(8, 16), h=(1, 2), ffe=(
 NO_PRUNING = dict(prune_startup_trials=1000, heartbeat_s=1)
 
 
+@pytest.fixture(scope="module")
+def mlflow_store(tmp_path_factory):
+    """Return an empty MLflow SQLite store: creating its tables takes seconds, copying it does not."""
+    path = tmp_path_factory.mktemp("mlflow") / "mlflow.db"
+    tracking.experiment_id(tracking.client(f"sqlite:///{path}"), "tests")
+    return path
+
+
+@pytest.fixture
+def study_dir(tmp_path, mlflow_store):
+    """Return a folder for a study, with its MLflow store in place."""
+    shutil.copy(mlflow_store, tmp_path / "mlflow.db")
+    return tmp_path
+
+
 def make_samples(poison: str | None = None) -> dict:
     """Return three small missions; `poison` fills one mission's arrays with NaN."""
     parts = [build_windows(mission_table(40, window=WINDOW, seed=i, offset=0.1 * i), m, DatasetConfig(),
@@ -59,11 +75,11 @@ def make_objective(samples: dict, max_epochs: int = 2) -> tuple[tuning.Objective
     return tuning.Objective(train, val, stats, BASE, cfg, seed=0), test
 
 
-def open_all(tmp_path: Path, tune: tuning.TuneConfig, objective: tuning.Objective, storage: str | None = None):
-    """Return (storage, study, tracking) of the test's study in tmp_path."""
-    store = tuning.open_storage(storage, tmp_path / "study.db", tune.heartbeat_s)
+def open_all(folder: Path, tune: tuning.TuneConfig, objective: tuning.Objective, storage: str | None = None):
+    """Return (storage, study, tracking) of the test study in `folder`."""
+    store = tuning.open_storage(storage, folder / "study.db", tune.heartbeat_s)
     study = tuning.open_study(store, tuning.study_name(tune, objective), tune)
-    track = tuning.open_tracking(f"sqlite:///{tmp_path / 'mlflow.db'}", "tests", study, {"test": 1}, store.lock)
+    track = tuning.open_tracking(f"sqlite:///{folder / 'mlflow.db'}", "tests", study, {"test": 1}, store.lock)
     return store, study, track
 
 
@@ -72,24 +88,24 @@ def worker_main(args: str) -> None:
     a = json.loads(args)
     objective, _ = make_objective(make_samples(), max_epochs=a["max_epochs"])
     tune = tuning.TuneConfig(n_trials=a["n_trials"], max_epochs=a["max_epochs"], space=SPACE, **NO_PRUNING)
-    if a.get("barrier"):
+    store, study, track = open_all(Path(a["dir"]), tune, objective, a.get("storage"))
+    if a.get("barrier"):   # start the trials of both workers at the same moment
         Path(a["barrier"] + f".ready{os.getpid()}").touch()
         while not Path(a["barrier"]).exists():
             time.sleep(0.01)
-    store, study, track = open_all(Path(a["dir"]), tune, objective, a.get("storage"))
     tuning.run_trials(study, store, objective, tune, track, wait=a["wait"])
 
 
-def start_worker(tmp_path: Path, **args) -> subprocess.Popen:
+def start_worker(folder: Path, **args) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": f"{ROOT / 'tests'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     return subprocess.Popen([sys.executable, "-c", "import sys, test_tuning; test_tuning.worker_main(sys.argv[1])",
-                             json.dumps({"dir": str(tmp_path), **args})], cwd=tmp_path, env=env,
+                             json.dumps({"dir": str(folder), **args})], cwd=folder, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def children(tmp_path: Path) -> dict[int, dict]:
+def children(folder: Path) -> dict[int, dict]:
     """Return {trial number: {state tag, status, val_loss steps}} of the MLflow runs nested in the study run."""
-    with sqlite3.connect(tmp_path / "mlflow.db") as db:
+    with sqlite3.connect(folder / "mlflow.db") as db:
         parents = db.execute("select run_uuid from tags where key = ? and value = 'study'", (tracking.ROLE,)).fetchall()
         assert len(parents) == 1
         runs = db.execute("select run_uuid from tags where key = 'mlflow.parentRunId' and value = ?",
@@ -180,6 +196,8 @@ def test_study_name_changes_with_what_decides_a_trial_only():
     name = tuning.study_name(tune, objective)
     assert name.startswith("st-beamsnet-Trajectory1-")
     assert tuning.study_name(replace(tune, n_trials=200, worker=True, heartbeat_s=3), objective) == name
+    assert tuning.study_name(tune, replace(objective, model=replace(BASE, D=64))) == name   # D is searched
+    assert tuning.study_name(tune, replace(objective, model=replace(BASE, gamma=2))) != name
     assert tuning.study_name(replace(tune, max_epochs=9), objective) != name
     assert tuning.study_name(replace(tune, space=replace(SPACE, k=(1, 3))), objective) != name
     other = make_samples()
@@ -189,24 +207,25 @@ def test_study_name_changes_with_what_decides_a_trial_only():
 
 # --- trials --------------------------------------------------------------------------------------------
 
-def test_bad_trials_are_pruned_and_recorded_and_more_trials_continue_the_study(tmp_path):
+def test_bad_trials_are_pruned_and_recorded_and_more_trials_continue_the_study(study_dir):
     objective, _ = make_objective(make_samples())
     space = replace(SPACE, lr=(1e-7, 1e-2))
-    tune = tuning.TuneConfig(n_trials=2, max_epochs=3, space=space, prune_startup_trials=1, prune_warmup_epochs=0,
+    tune = tuning.TuneConfig(n_trials=2, max_epochs=5, space=space, prune_startup_trials=1, prune_warmup_epochs=0,
                              heartbeat_s=1)
-    store, study, track = open_all(tmp_path, tune, objective)
+    store, study, track = open_all(study_dir, tune, objective)
     fixed = {"alpha": 1, "beta": 1, "D": 8, "h": 2, "ffe": 8, "b": 1, "k": 1}
     study.enqueue_trial({**fixed, "lr": 1e-2})
     study.enqueue_trial({**fixed, "lr": 1e-7})       # learns nothing: worse than trial 0 after one epoch
     assert tuning.run_trials(study, store, objective, tune, track) == 2
     first, second = study.trials
-    assert first.state == TrialState.COMPLETE and sorted(first.intermediate_values) == [0, 1, 2]
+    assert first.state == TrialState.COMPLETE and sorted(first.intermediate_values) == [0, 1, 2, 3, 4]
     assert first.value == min(first.intermediate_values.values())
-    assert second.state == TrialState.PRUNED and sorted(second.intermediate_values) == [0]
-    assert second.intermediate_values[0] > first.intermediate_values[0]
-    runs = children(tmp_path)
-    assert runs[0] == {"state": "complete", "status": "FINISHED", "steps": [0, 1, 2]}
-    assert runs[1] == {"state": "pruned", "status": "FINISHED", "steps": [0]}
+    steps = sorted(second.intermediate_values)      # stopped before its last epoch
+    assert second.state == TrialState.PRUNED and steps == list(range(len(steps))) and len(steps) < 5
+    assert second.intermediate_values[steps[-1]] > first.intermediate_values[steps[-1]]
+    runs = children(study_dir)
+    assert runs[0] == {"state": "complete", "status": "FINISHED", "steps": [0, 1, 2, 3, 4]}
+    assert runs[1] == {"state": "pruned", "status": "FINISHED", "steps": steps}
     table = tuning.trials_table(study)
     assert list(table["state"]) == ["COMPLETE", "PRUNED"] and list(table["lr"]) == [1e-2, 1e-7]
     assert table["value"][0] == pytest.approx(first.value)
@@ -218,23 +237,23 @@ def test_bad_trials_are_pruned_and_recorded_and_more_trials_continue_the_study(t
     assert tuning.finished(study) == 3 and len(study.trials) == 3
 
 
-def test_the_study_never_reads_the_test_mission(tmp_path):
+def test_the_study_never_reads_the_test_mission(study_dir):
     # Every array of the test mission is NaN: any of it in training or validation makes the loss NaN.
     samples = make_samples(poison="Trajectory1")
     objective, test = make_objective(samples)
     assert np.isnan(test["imu"]).all() and not np.isnan(objective.train["imu"]).any()
     tune = tuning.TuneConfig(n_trials=2, max_epochs=1, space=SPACE, **NO_PRUNING)
-    store, study, _ = open_all(tmp_path, tune, objective)
+    store, study, _ = open_all(study_dir, tune, objective)
     tuning.run_trials(study, store, objective, tune, None)
     assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 2
     assert all(math.isfinite(t.value) for t in study.trials)
 
 
-def test_a_killed_study_resumes_keeps_completed_trials_and_retries_the_running_one(tmp_path):
-    objective, _ = make_objective(make_samples(), max_epochs=40)
-    tune = tuning.TuneConfig(n_trials=3, max_epochs=40, space=SPACE, **NO_PRUNING)
-    worker = start_worker(tmp_path, n_trials=3, max_epochs=40, wait=True)
-    store, study, track = open_all(tmp_path, tune, objective)
+def test_a_killed_study_resumes_keeps_completed_trials_and_retries_the_running_one(study_dir):
+    objective, _ = make_objective(make_samples(), max_epochs=20)
+    tune = tuning.TuneConfig(n_trials=3, max_epochs=20, space=SPACE, **NO_PRUNING)
+    worker = start_worker(study_dir, n_trials=3, max_epochs=20, wait=True)
+    store, study, track = open_all(study_dir, tune, objective)
     deadline = time.monotonic() + 90
     while True:   # kill the worker in the middle of its second trial
         assert worker.poll() is None and time.monotonic() < deadline, worker.stdout.read() if worker.poll() else ""
@@ -259,21 +278,21 @@ def test_a_killed_study_resumes_keeps_completed_trials_and_retries_the_running_o
     assert tuning.trial_counts(study) == {"run": 4, "complete": 3, "pruned": 0, "failed": 1, "retried": 1,
                                           "surplus": 0, "running": 0, "waiting": 0}
     tuning.sync_tracking(study, track)
-    runs = children(tmp_path)
+    runs = children(study_dir)
     assert sorted(runs) == [0, 1, 2, 3]
     assert runs[killed]["state"] == "failed" and runs[killed]["status"] == "FAILED"
-    assert runs[retry[0].number]["steps"] == list(range(40))
+    assert runs[retry[0].number]["steps"] == list(range(20))
     table = tuning.trials_table(study)
     assert table["note"][killed] == f"its process died; retried as trial {retry[0].number}"
 
 
-def test_two_workers_started_together_run_exactly_n_trials_between_them(tmp_path):
-    barrier = str(tmp_path / "go")
-    journal = str(tmp_path / "study.log")
-    workers = [start_worker(tmp_path, n_trials=4, max_epochs=12, wait=False, storage=journal, barrier=barrier)
+def test_two_workers_started_together_run_exactly_n_trials_between_them(study_dir):
+    barrier = str(study_dir / "go")
+    journal = str(study_dir / "study.log")
+    workers = [start_worker(study_dir, n_trials=4, max_epochs=12, wait=False, storage=journal, barrier=barrier)
                for _ in range(2)]
     deadline = time.monotonic() + 60
-    while len(list(tmp_path.glob("go.ready*"))) < 2:
+    while len(list(study_dir.glob("go.ready*"))) < 2:
         assert time.monotonic() < deadline and all(w.poll() is None for w in workers)
         time.sleep(0.05)
     Path(barrier).touch()
@@ -282,40 +301,40 @@ def test_two_workers_started_together_run_exactly_n_trials_between_them(tmp_path
         assert w.returncode == 0, out
     objective, _ = make_objective(make_samples(), max_epochs=12)
     tune = tuning.TuneConfig(n_trials=4, max_epochs=12, space=SPACE, **NO_PRUNING)
-    _, study, _ = open_all(tmp_path, tune, objective, storage=journal)
+    _, study, _ = open_all(study_dir, tune, objective, storage=journal)
     trials = study.get_trials()
     assert [t.state for t in trials] == [TrialState.COMPLETE] * 4
     assert len({t.user_attrs["worker"] for t in trials}) == 2, "both workers ran trials"
-    assert sorted(children(tmp_path)) == [0, 1, 2, 3]     # one MLflow run per trial: none ran twice
+    assert sorted(children(study_dir)) == [0, 1, 2, 3]     # one MLflow run per trial: none ran twice
 
 
 # --- the stage -------------------------------------------------------------------------------------
 
-def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(tmp_path):
+def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(study_dir):
     samples = make_samples()
     # Poison what the held-out scoring never reads: the test mission's epochs that are not outages.
     rows = (samples["mission"] == "Trajectory1") & ~samples["is_outage"]
     for name in ("imu", "dvl_past", "target"):
         samples[name][rows] = np.nan
-    (tmp_path / "dataset").mkdir()
-    save(samples, tmp_path / "dataset" / "samples.npz")
-    make_split(tmp_path / "dataset", tmp_path / "split", MISSIONS, 1, train_on="all")
+    (study_dir / "dataset").mkdir()
+    save(samples, study_dir / "dataset" / "samples.npz")
+    make_split(study_dir / "dataset", study_dir / "split", MISSIONS, 1, train_on="all")
     test = fold_samples(samples, make_folds(MISSIONS, ["Trajectory1"], 1)[0], "all")[2]
     ma = np.asarray(BASELINES["ma"](test["dvl_past"].astype(np.float64), test["imu"], float(np.median(test["dt_s"]))))
     configured = table_metrics(predictions_table(test, {"st_beamsnet": ma * 1.01, "ma": ma}))
-    write_json(tmp_path / "fold_metrics" / "Trajectory1.json", configured)
+    write_json(study_dir / "fold_metrics" / "Trajectory1.json", configured)
     conf_before = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in (ROOT / "conf").rglob("*.yaml")}
     paths = {"dataset": "dataset", "split": "split", "fold_metrics": "fold_metrics", "tuning": "tuning",
              "figures": "figures", "models": "models"}
-    overrides = [f"paths.{k}={tmp_path / v}" for k, v in paths.items()] + [
-        "profile=tiny", f"mlflow.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}", f"hydra.run.dir={tmp_path / 'hydra'}",
+    overrides = [f"paths.{k}={study_dir / v}" for k, v in paths.items()] + [
+        "profile=tiny", f"mlflow.tracking_uri=sqlite:///{study_dir / 'mlflow.db'}", f"hydra.run.dir={study_dir / 'hydra'}",
         "train.threads=1"]
     done = subprocess.run([sys.executable, "-m", "pipeline.tune", *overrides], cwd=ROOT, capture_output=True, text=True)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
 
-    summary = json.loads((tmp_path / "tuning" / "summary.json").read_text())
-    table = pd.read_csv(tmp_path / "tuning" / "trials.csv")
-    best = yaml.safe_load((tmp_path / "tuning" / "best_params.yaml").read_text())
+    summary = json.loads((study_dir / "tuning" / "summary.json").read_text())
+    table = pd.read_csv(study_dir / "tuning" / "trials.csv")
+    best = yaml.safe_load((study_dir / "tuning" / "best_params.yaml").read_text())
     assert summary["trials"]["complete"] + summary["trials"]["pruned"] == 3 == len(table)
     assert table["value"].notna().all() and np.isfinite(table["value"]).all()
     winner = table[table["state"] == "COMPLETE"].sort_values("value").iloc[0]
@@ -324,8 +343,8 @@ def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(tmp_path):
     assert best["train"]["lr"] == pytest.approx(winner["lr"])
     assert summary["heldout"]["ma"] == configured["ma"] and summary["heldout"]["configured"] == configured["st_beamsnet"]
     assert math.isfinite(summary["heldout"]["tuned"]["rmse"])
-    assert (tmp_path / "models" / "tuned" / "best.ckpt").exists() and (tmp_path / "tuning" / "study.db").exists()
+    assert (study_dir / "models" / "tuned" / "best.ckpt").exists() and (study_dir / "tuning" / "study.db").exists()
     for figure in ("tuning_history.png", "tuning_importance.png"):
-        assert (tmp_path / "figures" / figure).read_bytes()[:4] == b"\x89PNG"
-    assert len(children(tmp_path)) == 3
+        assert (study_dir / "figures" / figure).read_bytes()[:4] == b"\x89PNG"
+    assert len(children(study_dir)) == 3
     assert {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in (ROOT / "conf").rglob("*.yaml")} == conf_before

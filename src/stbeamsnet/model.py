@@ -20,6 +20,7 @@ What the paper leaves open, and what this file does:
   Xavier-uniform, as in the set_transformer reference code.
 """
 
+import numbers
 from dataclasses import dataclass, fields
 
 import torch
@@ -47,15 +48,15 @@ def n_tokens(length: int, alpha: int, beta: int, gamma: int) -> int:
 
 
 def check_config(cfg: ModelConfig, imu_len: int, dvl_len: int) -> None:
-    """Returns None if cfg builds a model for these input lengths; raises ValueError naming the key."""
+    """Returns nothing; raises ValueError naming the model.<key> if cfg cannot take these lengths."""
     for f in fields(cfg):
         v = getattr(cfg, f.name)
-        if not isinstance(v, int) or isinstance(v, bool):
+        if not isinstance(v, numbers.Integral) or isinstance(v, bool):
             raise ValueError(f"model.{f.name} must be an integer, got {v!r}")
         if v < 1:
             raise ValueError(f"model.{f.name} must be >= 1, got {v}")
     for name, n in (("imu_len", imu_len), ("dvl_len", dvl_len)):
-        if not isinstance(n, int) or n < 1:
+        if not isinstance(n, numbers.Integral) or n < 1:
             raise ValueError(f"{name} must be a positive integer, got {n!r}")
     if cfg.D % cfg.h:
         raise ValueError(f"model.D={cfg.D} must be divisible by model.h={cfg.h} (head size D/h)")

@@ -1,4 +1,7 @@
-"""Figures: forecast-vs-truth traces of a test mission."""
+"""Figures: forecast-vs-truth traces of a test mission, the speed-error density of the paper's Fig. 4.
+
+Every figure is saved by `save`, without the Software metadata, so equal data give equal bytes.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -35,7 +38,83 @@ def forecast_figure(table: pd.DataFrame, title: str, path: Path, methods: list[s
     ax.legend(ncol=len(methods) + 1, fontsize=8, loc="best")
     ax.grid(alpha=0.3)
     fig.tight_layout()
+    return save(fig, path)
+
+
+def save(fig, path: Path) -> Path:
+    """Return `path` after writing `fig` to it as a PNG with no version or date in it, and closing it."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata={"Software": None})
     plt.close(fig)
     return Path(path)
+
+
+def kde(values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Return the Gaussian kernel density of `values` on `grid` (Silverman's bandwidth)."""
+    values = np.asarray(values, dtype=np.float64)
+    spread = min(np.std(values), (np.percentile(values, 75) - np.percentile(values, 25)) / 1.349)
+    bw = 0.9 * (spread if spread > 0 else max(np.std(values), 1e-6)) * len(values) ** -0.2
+    z = (np.asarray(grid, dtype=np.float64)[:, None] - values[None, :]) / bw
+    return np.exp(-0.5 * z**2).sum(axis=1) / (len(values) * bw * np.sqrt(2 * np.pi))
+
+
+def density_grid(errors: dict[str, np.ndarray], n: int = 401) -> np.ndarray:
+    """Return `n` error values spanning every method's errors with a margin on both sides."""
+    pooled = np.concatenate([np.asarray(e, dtype=np.float64) for e in errors.values()])
+    lo, hi = float(pooled.min()), float(pooled.max())
+    margin = 0.15 * (hi - lo) if hi > lo else 0.1
+    return np.linspace(lo - margin, hi + margin, n)
+
+
+def error_density_figure(errors: dict[str, np.ndarray], labels: dict[str, str], path: Path) -> Path:
+    """Write the probability density of each method's speed errors, its mean and variance in the legend (Fig. 4).
+
+    `labels` maps a method to its legend text; the caller prints the same mean and variance in the report.
+    """
+    grid = density_grid(errors)
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    for i, (method, e) in enumerate(errors.items()):
+        colour = f"C{i}"
+        ax.hist(e, bins=30, density=True, color=colour, alpha=0.18)
+        ax.plot(grid, kde(e, grid), "-", color=colour, lw=1.8, label=labels[method])
+    ax.axvline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("speed error |v_forecast| - |v_true| [m/s]")
+    ax.set_ylabel("probability density")
+    ax.set_title("Speed error density at the outage epochs (all test missions)", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return save(fig, path)
+
+
+def trace_figure(table: pd.DataFrame, title: str, path: Path, methods: list[str], labels: dict[str, str],
+                 truth: pd.DataFrame | None = None) -> Path:
+    """Write a mission's forecast speeds and speed errors at the outage epochs against the truth.
+
+    `truth` (t_s, speed at every epoch of the mission) draws the clean speed between outages too;
+    without it the truth is drawn at the outage epochs only. The outage epochs are marked by ticks.
+    """
+    t = table["t_s"].to_numpy()
+    s_true = speed(table, "true")
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 4.8), sharex=True, height_ratios=(2, 1))
+    if truth is not None:
+        top.plot(truth["t_s"], truth["speed"], "k-", lw=1.0, label="truth (every epoch)")
+    else:
+        top.plot(t, s_true, "k-", lw=1.0, label="truth (outage epochs)")
+    for ax in (top, bottom):
+        # Ticks along the bottom edge mark the outage epochs without hiding the traces.
+        ax.plot(t, np.zeros_like(t), "|", color="0.5", ms=6, transform=ax.get_xaxis_transform())
+    for i, m in enumerate(methods):
+        s = speed(table, m)
+        top.plot(t, s, ".", color=f"C{i}", ms=4, label=labels[m])
+        bottom.plot(t, s - s_true, ".-", color=f"C{i}", lw=0.6, ms=3)
+    bottom.axhline(0.0, color="k", lw=0.6)
+    top.set_ylabel("speed [m/s]")
+    bottom.set_ylabel("error [m/s]")
+    bottom.set_xlabel("time [s] (ticks: outage epochs, where the DVL vector is removed)")
+    top.set_title(f"Forecasts during the outages of test mission {title}", fontsize=10)
+    top.legend(ncol=len(methods) + 1, fontsize=8, loc="best")
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return save(fig, path)

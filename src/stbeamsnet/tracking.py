@@ -87,7 +87,8 @@ def parent_key(params: dict) -> str:
     """Return the key that groups the folds of one pipeline execution."""
     rest = {k: v for k, v in params.items() if k != "train"}
     rest["train"] = {k: v for k, v in params.get("train", {}).items() if k != "fold"}
-    text = json.dumps(rest, sort_keys=True) + git_commit()
+    # The commit without '+dirty': files edited while the folds run must not split the execution.
+    text = json.dumps(rest, sort_keys=True) + git_commit().split("+")[0]
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -98,8 +99,13 @@ def parent_run(mlflow_client, exp_id: str, params: dict, fold: str | None, name:
                                       order_by=["attributes.start_time DESC"], max_results=1)
     if found:
         run_id = found[0].info.run_id
-        if fold is None or not mlflow_client.search_runs(
-                [exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{run_id}' and params.fold = '{fold}'"):
+        if fold is None:
+            return run_id
+        earlier = mlflow_client.search_runs(
+            [exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{run_id}' and params.fold = '{fold}'")
+        if not any(r.info.status == "FINISHED" for r in earlier):
+            for r in earlier:  # a fold that was killed: its run ends as KILLED, the retry joins the same parent
+                mlflow_client.set_terminated(r.info.run_id, status="KILLED")
             return run_id
     run = mlflow_client.create_run(exp_id, run_name=name, tags={PARENT_KEY: key, ROLE: "parent"})
     for k, v in flatten(params).items():

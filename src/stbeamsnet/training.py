@@ -8,15 +8,25 @@ the loss on the scale of what is actually unknown (see README, "Choices the pape
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import hashlib
+import json
+import shutil
+import warnings
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, TensorDataset
+from torch.utils.data import DataLoader, Sampler, TensorDataset
 
 from stbeamsnet.model import ModelConfig, STBeamsNet
+
+# Lightning's advice that does not apply here: the fingerprint lives beside the checkpoints, and
+# a few hundred samples make few batches.
+warnings.filterwarnings("ignore", message=r".*exists and is not empty.*")
+warnings.filterwarnings("ignore", message=r".*smaller than the logging interval.*")
+warnings.filterwarnings("ignore", message=r".*LeafSpec.*")
 
 
 @dataclass(frozen=True)
@@ -88,6 +98,23 @@ def _tensors(samples: dict[str, np.ndarray]) -> TensorDataset:
                            for k in ("imu", "dvl_past", "target")))
 
 
+class EpochShuffle(Sampler):
+    """A permutation drawn from (seed, epoch) alone, so a run resumed at epoch e shuffles as an unbroken one."""
+
+    def __init__(self, n: int, seed: int):
+        self.n, self.seed, self.epoch = n, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:  # called by Lightning before every epoch
+        self.epoch = epoch
+
+    def __iter__(self):
+        generator = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
+        return iter(torch.randperm(self.n, generator=generator).tolist())
+
+    def __len__(self) -> int:
+        return self.n
+
+
 class WindowsDataModule(L.LightningDataModule):
     """Shuffled batches of the fit samples, ordered batches of the validation samples."""
 
@@ -96,8 +123,8 @@ class WindowsDataModule(L.LightningDataModule):
         self.train, self.val, self.batch_size, self.seed = train, val, batch_size, seed
 
     def train_dataloader(self):
-        generator = torch.Generator().manual_seed(self.seed)
-        return DataLoader(_tensors(self.train), batch_size=self.batch_size, shuffle=True, generator=generator)
+        data = _tensors(self.train)
+        return DataLoader(data, batch_size=self.batch_size, sampler=EpochShuffle(len(data), self.seed))
 
     def val_dataloader(self):
         return DataLoader(_tensors(self.val), batch_size=1024)
@@ -121,6 +148,7 @@ def fit(train: dict[str, np.ndarray], val: dict[str, np.ndarray], stats: dict, m
     resume_from = None
     if ckpt_dir is not None:
         ckpt_dir = Path(ckpt_dir)
+        _forget_other_runs(ckpt_dir, fingerprint(train, val, model, cfg, seed))
         best = L.pytorch.callbacks.ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val_loss",
                                                    mode="min", save_last=True, enable_version_counter=False)
         all_callbacks.append(best)
@@ -129,11 +157,31 @@ def fit(train: dict[str, np.ndarray], val: dict[str, np.ndarray], stats: dict, m
     trainer = L.Trainer(max_epochs=max_epochs or cfg.max_epochs, accelerator="auto", devices=1,
                         deterministic=True, callbacks=all_callbacks, logger=logger,
                         enable_checkpointing=ckpt_dir is not None, enable_progress_bar=progress,
-                        enable_model_summary=False, num_sanity_val_steps=0)
+                        enable_model_summary=False, num_sanity_val_steps=0, log_every_n_steps=1)
     trainer.fit(module, WindowsDataModule(train, val, cfg.batch_size, seed), ckpt_path=resume_from)
     if ckpt_dir is not None and (ckpt_dir / "best.ckpt").exists():
         module = load_module(ckpt_dir / "best.ckpt")
     return module.cpu().eval()
+
+
+def fingerprint(train: dict, val: dict, model: ModelConfig, cfg: TrainConfig, seed: int) -> str:
+    """Return a hash of everything that determines a training run (not threads, resume or fold)."""
+    h = hashlib.sha256(json.dumps([asdict(model), asdict(replace(cfg, threads=0, resume=False, fold="")), seed],
+                                  sort_keys=True).encode())
+    for samples in (train, val):
+        for key in ("imu", "dvl_past", "target"):
+            h.update(np.ascontiguousarray(samples[key]).tobytes())
+    return h.hexdigest()
+
+
+def _forget_other_runs(ckpt_dir: Path, key: str) -> None:
+    """Empty `ckpt_dir` unless its checkpoints belong to the run identified by `key`."""
+    stamp = ckpt_dir / "fingerprint.txt"
+    if stamp.exists() and stamp.read_text().strip() == key:
+        return
+    shutil.rmtree(ckpt_dir, ignore_errors=True)
+    ckpt_dir.mkdir(parents=True)
+    stamp.write_text(key + "\n")
 
 
 def load_module(path: Path) -> ForecastModule:

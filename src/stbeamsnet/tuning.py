@@ -229,6 +229,8 @@ def open_storage(value: str | None, default: Path, heartbeat_s: int) -> Storage:
     from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
     from optuna.storages.journal import JournalFileBackend
 
+    if value is not None and not value.strip():
+        raise ConfigError("tune.storage: empty; null for the default study file, a path or an Optuna URL")
     default = Path(default).resolve()
     default.parent.mkdir(parents=True, exist_ok=True)
     path = default if value is None else (None if "://" in value else Path(value).resolve())
@@ -268,9 +270,10 @@ def _fingerprint(samples: dict) -> str:
 def study_name(tune: TuneConfig, objective: Objective) -> str:
     """Return `<tune.study_name>-<fold>-<hash>`: the hash of all that decides a trial's result."""
     t = objective.train_cfg
+    fixed = {k: v for k, v in asdict(objective.model).items() if getattr(tune.space, k, None) is None}
     decides = {"fold": tune.fold, "space": asdict(tune.space), "max_epochs": tune.max_epochs,
-               "prune": [tune.prune_startup_trials, tune.prune_warmup_epochs], "model": asdict(objective.model),
-               "train": [t.lr, t.batch_size, t.patience, t.target], "seed": objective.seed,
+               "prune": [tune.prune_startup_trials, tune.prune_warmup_epochs], "model": fixed,
+               "train": [None if tune.space.lr else t.lr, t.batch_size, t.patience, t.target], "seed": objective.seed,
                "data": [_fingerprint(objective.train), _fingerprint(objective.val)], "stats": objective.stats}
     key = hashlib.sha256(json.dumps(decides, sort_keys=True).encode()).hexdigest()[:10]
     return f"{tune.study_name}-{tune.fold}-{key}"
@@ -440,8 +443,8 @@ class StudyTracking:
 
 def open_tracking(uri: str | None, experiment: str, study: optuna.Study, params: dict, lock: Path) -> StudyTracking:
     """Return the study's MLflow parent run (one per study, found again by its name) and a client."""
-    client = tracking.client(uri)
-    with claim_lock(lock):
+    with claim_lock(lock):   # the first process to open an MLflow store creates its tables
+        client = tracking.client(uri)
         exp_id = tracking.experiment_id(client, experiment)
         found = client.search_runs([exp_id], filter_string=f"tags.`{STUDY_TAG}` = '{study.study_name}'",
                                    order_by=["attributes.start_time ASC"], max_results=1)
@@ -627,13 +630,10 @@ def best_config(study: optuna.Study, base: ModelConfig) -> tuple[int, float, Mod
 
 def score_tuned(objective: Objective, model: ModelConfig, lr: float, test: dict, model_dir: Path) -> dict:
     """Return {method: metrics} on the test outages of `model` trained on the fold with train.* settings."""
-    import shutil
-
-    # A fresh start: a last.ckpt left by an earlier best configuration must not be resumed.
-    shutil.rmtree(model_dir, ignore_errors=True)
-    module = fit(objective.train, objective.val, objective.stats, model,
-                 replace(objective.train_cfg, lr=lr, resume=False), objective.seed, ckpt_dir=model_dir,
-                 progress=False)
+    # fit keeps model_dir only when its checkpoints are of this very run, so an interrupted final
+    # training resumes and an earlier best configuration is never continued.
+    module = fit(objective.train, objective.val, objective.stats, model, replace(objective.train_cfg, lr=lr),
+                 objective.seed, ckpt_dir=model_dir, progress=False)
     return table_metrics(predictions_table(test, method_forecasts(module, test)))
 
 
