@@ -12,6 +12,7 @@ from stbeamsnet.io import one_line_errors
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
+    tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
     metrics = evaluate(Path(cfg.paths.predictions), list(cfg.split.test_missions), Path(cfg.paths.metrics))
     mlflow_client = tracking.client(cfg.mlflow.tracking_uri)
     exp_id = tracking.experiment_id(mlflow_client, cfg.mlflow.experiment)

@@ -9,6 +9,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 
+from stbeamsnet import tracking
 from stbeamsnet.config import plain, to_dataclass
 from stbeamsnet.experiment import FoldOutputs, Tracking, evaluate, read_stats, run_fold
 from stbeamsnet.io import one_line_errors
@@ -23,9 +24,11 @@ from stbeamsnet.windows import load
 def main(cfg) -> None:
     model = to_dataclass(ModelConfig, cfg.model, "model")
     train = to_dataclass(TrainConfig, cfg.train, "train")
+    if train.fold != "all" and train.fold not in cfg.split.test_missions:
+        raise ValueError(f"train.fold: {train.fold} is not in split.test_missions "
+                         f"({', '.join(cfg.split.test_missions)}) nor 'all'")
+    tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
     folds = read_folds(Path(cfg.paths.split))
-    if train.fold != "all" and train.fold not in folds:
-        raise ValueError(f"train.fold: {train.fold} is not a fold (have: {', '.join(folds)}, all)")
     names = list(folds) if train.fold == "all" else [train.fold]
     hydra_cfg = HydraConfig.get()
     sweep = hydra_cfg.mode == RunMode.MULTIRUN

@@ -40,7 +40,10 @@ def check_reachable(uri: str) -> None:
         except Exception as err:  # noqa: BLE001 - any failure means unreachable
             raise ValueError(f"mlflow.tracking_uri: {uri} is unreachable ({err})") from None
         return
-    mlflow.set_tracking_uri(uri)
+    try:  # a database URL: connecting is the check
+        mlflow.tracking.MlflowClient(tracking_uri=uri).search_experiments(max_results=1)
+    except Exception as err:  # noqa: BLE001 - any failure means unreachable
+        raise ValueError(f"mlflow.tracking_uri: {uri} cannot be opened ({str(err).splitlines()[0]})") from None
 
 
 def git_commit() -> str:

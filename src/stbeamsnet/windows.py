@@ -47,6 +47,10 @@ def check_scenario(dataset: DatasetConfig, outage: OutageConfig) -> None:
         raise ValueError(f"dataset.n_past must be >= 1, got {dataset.n_past}")
     if dataset.train_on not in ("all", "outage"):
         raise ValueError(f"dataset.train_on must be 'all' or 'outage', got {dataset.train_on!r}")
+    if dataset.noise.std_mps < 0:
+        raise ValueError(f"dataset.noise.std_mps must be >= 0, got {dataset.noise.std_mps}")
+    if not 0 < dataset.noise.theta_deg < 90:
+        raise ValueError(f"dataset.noise.theta_deg must be between 0 and 90, got {dataset.noise.theta_deg}")
     if outage.length_s < 1:
         raise ValueError(f"outage.length_s must be >= 1, got {outage.length_s}")
     if outage.period_s - outage.length_s < dataset.n_past:
