@@ -62,6 +62,8 @@ stages:
         - ${paths.split}
         - pipeline/train.py
         - src/stbeamsnet/experiment.py
+        - src/stbeamsnet/horizon.py
+        - src/stbeamsnet/export.py
         - src/stbeamsnet/training.py
         - src/stbeamsnet/model.py
         - src/stbeamsnet/blocks.py
@@ -75,10 +77,12 @@ stages:
         - train.patience
         - train.target
         - dataset.train_on
+        - horizon
       outs:
-        - ${paths.models}/${item}:
+        - ${paths.models}/${item}:   # best.ckpt, last.ckpt and model.ts (the onboard export)
             persist: true   # an interrupted fold resumes from its last checkpoint (train.resume)
         - ${paths.predictions}/${item}.csv
+        - ${paths.horizon}/${item}.csv
         - ${paths.fold_metrics}/${item}.json:
             cache: false
 
@@ -86,10 +90,18 @@ stages:
     cmd: python -m pipeline.evaluate ${CFG}
     deps:
       - ${paths.predictions}
+      - ${paths.horizon}
       - pipeline/evaluate.py
+      - src/stbeamsnet/experiment.py
+      - src/stbeamsnet/horizon.py
       - src/stbeamsnet/metrics.py
     params:
       - split.test_missions
+      - data.raw_dir          # simulated missions (raw_dir = paths.simulated) add the navigation-frame error
+      - paths.simulated
+    outs:
+      - ${paths.horizon_metrics}:
+          cache: false
     metrics:
       - ${paths.metrics}:
           cache: false
@@ -140,6 +152,7 @@ stages:
     cmd: python -m pipeline.report ${CFG}
     deps:
       - ${paths.metrics}
+      - ${paths.horizon_metrics}
       - ${paths.predictions}
       - ${paths.dataset}
       - ${paths.tuning}/summary.json        # the tune stage's outputs: the report comes last
@@ -170,6 +183,10 @@ stages:
     plots:
       - ${paths.figures}/error_density.png:
           cache: false
+      - ${paths.figures}/horizon_rmse.png:
+          cache: false
+      - ${paths.figures}/outage_distance.png:
+          cache: false
       - ${paths.figures}/traces:
           cache: false
 
@@ -190,3 +207,19 @@ plots:                    # `dvc plots show`: the report's CSVs, beside its figu
         reports/plots/speed.csv: [truth, st_beamsnet, ma]
       x_label: scored outage epoch (test missions one after the other)
       y_label: speed [m/s]
+  - horizon_rmse:
+      title: Speed RMSE against the outage horizon (long outages of every test mission)
+      template: linear
+      x: horizon_s
+      y:
+        reports/plots/horizon_rmse.csv: [st_beamsnet, ma, oracle]
+      x_label: time since the last DVL measurement [s]
+      y_label: speed RMSE [m/s]
+  - outage_distance:
+      title: Along-track distance error at the end of an outage
+      template: linear
+      x: horizon_s
+      y:
+        reports/plots/outage_distance.csv: [st_beamsnet, ma, oracle]
+      x_label: outage length [s]
+      y_label: RMS along-track distance error [m]

@@ -12,6 +12,8 @@ paths:
   predictions: reports/predictions
   metrics: reports/metrics.json
   fold_metrics: reports/fold_metrics
+  horizon: reports/horizon
+  horizon_metrics: reports/horizon.json
   tuning: reports/tuning
   figures: reports/figures
 simulate:
@@ -37,6 +39,8 @@ dataset:
 outage:
   period_s: 4
   length_s: 1
+horizon:
+  max_s: 30
 split:
   test_missions:
   - Trajectory1

@@ -19,6 +19,8 @@ paths:
   predictions: reports/predictions
   metrics: reports/metrics.json
   fold_metrics: reports/fold_metrics
+  horizon: reports/horizon              # <fold>.csv: forecasts of each test mission under long outages
+  horizon_metrics: reports/horizon.json # RMSE and distance error against the outage horizon
   tuning: reports/tuning
   figures: reports/figures
 
@@ -48,7 +50,11 @@ dataset:
 
 outage:
   period_s: 4             # the DVL vector is removed every period_s seconds
-  length_s: 1             # consecutive missing epochs per outage
+  length_s: 1             # consecutive missing epochs per outage (the paper: 1); longer ones are forecast
+                          # recursively, each method's forecasts fed back as its history
+
+horizon:                  # long outages of every test mission, scored per step (train, evaluate, report)
+  max_s: 30               # outage length [DVL epochs = s at 1 Hz]; one starts every max_s + dataset.n_past epochs
 
 split:
   test_missions: [Trajectory1, Trajectory2, Trajectory3, Trajectory4, Trajectory5, Trajectory6, Trajectory7, Trajectory8, Trajectory9]

@@ -12,7 +12,7 @@ from pathlib import Path
 import hydra
 import optuna
 
-from stbeamsnet import tuning
+from stbeamsnet import tracking, tuning
 from stbeamsnet.config import plain, to_dataclass
 from stbeamsnet.experiment import fold_samples, read_stats
 from stbeamsnet.io import one_line_errors
@@ -27,6 +27,7 @@ from stbeamsnet.windows import load
 def main(cfg) -> None:
     started = time.monotonic()
     tune = to_dataclass(tuning.TuneConfig, cfg.tune, "tune")
+    tuning.check_settings(tune)
     model = to_dataclass(ModelConfig, cfg.model, "model")
     train = to_dataclass(TrainConfig, cfg.train, "train")
     fold = tuning.pick_fold(read_folds(Path(cfg.paths.split)), tune.fold)
@@ -35,6 +36,7 @@ def main(cfg) -> None:
     if not tune.worker:
         tuning.check_inputs(paths, fold.name)
     storage = tuning.open_storage(tune.storage, paths.study, tune.heartbeat_s)
+    tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
     train_s, val_s, test_s = fold_samples(load(Path(cfg.paths.dataset) / "samples.npz"), fold, cfg.dataset.train_on)
     objective = tuning.Objective(train_s, val_s, read_stats(Path(cfg.paths.split), fold.name), model, train, cfg.seed)
     tuning.check_space(tune.space, model, *objective.lengths)

@@ -57,7 +57,8 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     project, log = tiny
     params = yaml.safe_load((project / "params.yaml").read_text())
     folds = params["split"]["test_missions"]
-    for stage in ["simulate", "ingest", "dataset", "split", *[f"train@{f}" for f in folds], "evaluate"]:
+    for stage in ["simulate", "ingest", "dataset", "split", *[f"train@{f}" for f in folds], "evaluate", "tune",
+                  "report"]:
         assert f"Running stage '{stage}'" in log
     metrics = json.loads((project / "reports/metrics.json").read_text())
     assert sorted(metrics["folds"]) == sorted(folds)
@@ -97,7 +98,9 @@ def test_mlflow_has_a_parent_with_one_child_per_fold(tiny):
     params = yaml.safe_load((project / "params.yaml").read_text())
     with sqlite3.connect(project / "mlflow.db") as db:
         parents = db.execute("select run_uuid from tags where key = 'stbeamsnet.role' and value = 'parent'").fetchall()
-        children = db.execute("select t.value from tags t where t.key = 'mlflow.parentRunId'").fetchall()
+        children = db.execute("select p.value from tags p join tags r on p.run_uuid = r.run_uuid "
+                              "where p.key = 'mlflow.parentRunId' and r.key = 'stbeamsnet.role' "
+                              "and r.value = 'child'").fetchall()
         epochs = db.execute("select count(*) from metrics where key = 'val_loss'").fetchone()[0]
     assert len(parents) == 1
     assert [c[0] for c in children] == [parents[0][0]] * len(params["split"]["test_missions"])

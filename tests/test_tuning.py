@@ -112,14 +112,18 @@ def children(folder: Path) -> dict[int, dict]:
                           (parents[0][0],)).fetchall()
         out = {}
         for (run,) in runs:
-            number = int(db.execute("select value from params where run_uuid = ? and key = 'trial'", (run,)).fetchone()[0])
+            number = int(_one(db, "select value from params where run_uuid = ? and key = 'trial'", run))
             assert number not in out, f"trial {number} has two MLflow runs"
             out[number] = {
-                "state": db.execute("select value from tags where run_uuid = ? and key = 'state'", (run,)).fetchone()[0],
-                "status": db.execute("select status from runs where run_uuid = ?", (run,)).fetchone()[0],
+                "state": _one(db, "select value from tags where run_uuid = ? and key = 'state'", run),
+                "status": _one(db, "select status from runs where run_uuid = ?", run),
                 "steps": [s for (s,) in db.execute("select step from metrics where run_uuid = ? and key = 'val_loss' "
                                                    "order by step", (run,))]}
     return out
+
+
+def _one(db, sql: str, run: str):
+    return db.execute(sql, (run,)).fetchone()[0]
 
 
 # --- the space -------------------------------------------------------------------------------------
@@ -169,7 +173,9 @@ def test_bad_space_fails_naming_the_key(space, message):
         tuning.check_space(space, BASE, WINDOW, 3)
 
 
-def test_unknown_fold_and_unreachable_storage_fail_naming_the_key(tmp_path):
+def test_unknown_fold_bad_counts_and_unreachable_storage_fail_naming_the_key(tmp_path):
+    with pytest.raises(ConfigError, match=r"tune\.n_trials must be >= 1, got 0"):
+        tuning.check_settings(tuning.TuneConfig(n_trials=0))
     folds = {f.name: f for f in make_folds(MISSIONS, MISSIONS, 1)}
     with pytest.raises(ConfigError, match=r"tune\.fold: Trajectory9 is not a fold \(have: Trajectory1, "):
         tuning.pick_fold(folds, "Trajectory9")
@@ -229,6 +235,11 @@ def test_bad_trials_are_pruned_and_recorded_and_more_trials_continue_the_study(s
     table = tuning.trials_table(study)
     assert list(table["state"]) == ["COMPLETE", "PRUNED"] and list(table["lr"]) == [1e-2, 1e-7]
     assert table["value"][0] == pytest.approx(first.value)
+
+    with pytest.raises(ValueError, match="at least 2 complete trials, the study has 1"):
+        tuning.importances(study, space, BASE, WINDOW, 3, seed=0)
+    figure = tuning.importance_figure("no importance: one complete trial", 1, study_dir / "importance.png")
+    assert figure.read_bytes()[:4] == b"\x89PNG"
 
     # Raising n_trials continues the same study: exactly one more trial, the first two untouched.
     more = replace(tune, n_trials=3)
@@ -327,8 +338,8 @@ def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(study_dir):
     paths = {"dataset": "dataset", "split": "split", "fold_metrics": "fold_metrics", "tuning": "tuning",
              "figures": "figures", "models": "models"}
     overrides = [f"paths.{k}={study_dir / v}" for k, v in paths.items()] + [
-        "profile=tiny", f"mlflow.tracking_uri=sqlite:///{study_dir / 'mlflow.db'}", f"hydra.run.dir={study_dir / 'hydra'}",
-        "train.threads=1"]
+        "profile=tiny", f"mlflow.tracking_uri=sqlite:///{study_dir / 'mlflow.db'}",
+        f"hydra.run.dir={study_dir / 'hydra'}", "train.threads=1"]
     done = subprocess.run([sys.executable, "-m", "pipeline.tune", *overrides], cwd=ROOT, capture_output=True, text=True)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
 
@@ -341,10 +352,17 @@ def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(study_dir):
     assert best["trial"] == summary["best"]["trial"] == winner["number"]
     assert best["model"] == {**{k: int(winner[k]) for k in ("alpha", "beta", "D", "h", "ffe", "b", "k")}, "gamma": 1}
     assert best["train"]["lr"] == pytest.approx(winner["lr"])
-    assert summary["heldout"]["ma"] == configured["ma"] and summary["heldout"]["configured"] == configured["st_beamsnet"]
+    assert summary["heldout"]["ma"] == configured["ma"]
+    assert summary["heldout"]["configured"] == configured["st_beamsnet"]
     assert math.isfinite(summary["heldout"]["tuned"]["rmse"])
     assert (study_dir / "models" / "tuned" / "best.ckpt").exists() and (study_dir / "tuning" / "study.db").exists()
     for figure in ("tuning_history.png", "tuning_importance.png"):
         assert (study_dir / "figures" / figure).read_bytes()[:4] == b"\x89PNG"
     assert len(children(study_dir)) == 3
     assert {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in (ROOT / "conf").rglob("*.yaml")} == conf_before
+
+    # A bad key ends the stage at once with one line naming it, before any trial.
+    bad = subprocess.run([sys.executable, "-m", "pipeline.tune", *overrides, "tune.fold=Trajectory9"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines()[-1].startswith("error: tune.fold: Trajectory9 is not a fold")

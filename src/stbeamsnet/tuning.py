@@ -121,6 +121,14 @@ def pick_fold(folds: dict[str, Fold], name: str) -> Fold:
     return folds[name]
 
 
+def check_settings(tune: TuneConfig) -> None:
+    """Return None when the counts of tune.* are in range; raise ConfigError naming the key."""
+    for key, low in (("n_trials", 1), ("max_epochs", 1), ("heartbeat_s", 1), ("tpe_startup_trials", 0),
+                     ("prune_startup_trials", 0), ("prune_warmup_epochs", 0)):
+        if getattr(tune, key) < low:
+            raise ConfigError(f"tune.{key} must be >= {low}, got {getattr(tune, key)}")
+
+
 def _patches(length: int, gamma: int) -> int:
     return -(-length // gamma)
 
@@ -212,6 +220,15 @@ def _view_distributions(space: SpaceConfig, base: ModelConfig, imu_len: int, dvl
 
 # --- the study and its storage ---------------------------------------------------------------------
 
+@contextlib.contextmanager
+def _quiet():
+    """Silence Optuna's notes on the experimental heartbeat API and on asking without Study.optimize."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used")
+        yield
+
+
 def _redact(url: str) -> str:
     return re.sub(r"//[^/@]*@", "//***@", url)
 
@@ -297,15 +314,6 @@ def open_study(storage: Storage, name: str, tune: TuneConfig) -> optuna.Study:
     with claim_lock(storage.lock):
         return optuna.create_study(storage=storage.optuna, study_name=name, direction="minimize",
                                    pruner=pruner, load_if_exists=True)
-
-
-@contextlib.contextmanager
-def _quiet():
-    """Silence Optuna's notes on the experimental heartbeat API and on asking without Study.optimize."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used")
-        yield
 
 
 def _sampler(seed: int, number: int, tune: TuneConfig) -> optuna.samplers.BaseSampler:
@@ -443,6 +451,8 @@ class StudyTracking:
 
 def open_tracking(uri: str | None, experiment: str, study: optuna.Study, params: dict, lock: Path) -> StudyTracking:
     """Return the study's MLflow parent run (one per study, found again by its name) and a client."""
+    from mlflow.entities import Param
+
     with claim_lock(lock):   # the first process to open an MLflow store creates its tables
         client = tracking.client(uri)
         exp_id = tracking.experiment_id(client, experiment)
@@ -454,8 +464,9 @@ def open_tracking(uri: str | None, experiment: str, study: optuna.Study, params:
         else:
             parent = client.create_run(exp_id, run_name=f"tune {study.study_name}",
                                        tags={tracking.ROLE: "study", STUDY_TAG: study.study_name}).info.run_id
-            for k, v in tracking.flatten(params).items():
-                client.log_param(parent, k, v[:6000])
+            flat = [Param(k, v[:6000]) for k, v in tracking.flatten(params).items()]
+            for i in range(0, len(flat), 100):   # MLflow takes at most 100 params per batch
+                client.log_batch(parent, params=flat[i:i + 100])
     return StudyTracking(client, exp_id, parent)
 
 
@@ -476,14 +487,6 @@ def _end_trial_run(track: StudyTracking, run_id: str, state: TrialState, losses:
         track.client.log_batch(run_id, metrics=metrics)
     track.client.set_tag(run_id, "state", _state_tag(state))
     track.client.set_terminated(run_id, "FAILED" if state == TrialState.FAIL else "FINISHED")
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-        return True
-    except ValueError:
-        return False
 
 
 def _state_tag(state: TrialState) -> str:
@@ -562,6 +565,7 @@ def run_trials(study: optuna.Study, storage: Storage, objective: Objective, tune
     their process dies); without it, the process returns as soon as no place is left to claim.
     """
     imu_len, dvl_len = objective.lengths
+    check_settings(tune)
     check_space(tune.space, objective.model, imu_len, dvl_len)
     ran = 0
     while True:
@@ -665,7 +669,8 @@ def history_figure(study: optuna.Study, path: Path) -> Path:
     trials = study.get_trials(deepcopy=False)
     for state, style in ((TrialState.COMPLETE, "o"), (TrialState.PRUNED, "x")):
         shown = [t for t in trials if t.state == state and t.value is not None]
-        ax.plot([t.number for t in shown], [t.value for t in shown], style, label=state.name.lower())
+        label = "complete" if state == TrialState.COMPLETE else "pruned (last epoch's loss)"
+        ax.plot([t.number for t in shown], [t.value for t in shown], style, label=label)
     complete = sorted((t.number, t.value) for t in trials if t.state == TrialState.COMPLETE)
     if complete:
         ax.step([n for n, _ in complete], np.minimum.accumulate([v for _, v in complete]), "k-", where="post",
@@ -700,7 +705,7 @@ def importances(study: optuna.Study, space: SpaceConfig, base: ModelConfig, imu_
     return optuna.importance.get_param_importances(view, evaluator=evaluator)
 
 
-def importance_figure(values: dict[str, float] | str, path: Path) -> Path:
+def importance_figure(values: dict[str, float] | str, n_complete: int, path: Path) -> Path:
     """Write a bar chart of the importances, or the reason there are none."""
     import matplotlib
 
@@ -715,7 +720,7 @@ def importance_figure(values: dict[str, float] | str, path: Path) -> Path:
         names = list(values)[::-1]
         ax.barh(names, [values[n] for n in names])
         ax.set_xlabel("importance (fANOVA, complete trials)")
-    ax.set_title("Hyper-parameter importance", fontsize=9)
+    ax.set_title(f"Hyper-parameter importance ({n_complete} complete trials)", fontsize=9)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -732,7 +737,7 @@ def write_best_params(path: Path, study: optuna.Study, number: int, value: float
         f.write(f"# Best trial {number} of study {study.study_name}: validation loss {value:.6g} on fold {fold}.\n"
                 "# Not applied to conf/; to train with it: python -m pipeline.train <overrides below>\n")
         yaml.safe_dump({**block, "overrides": overrides, "trial": number, "value": float(value),
-                        "study": study.study_name}, f, sort_keys=False)
+                        "study": study.study_name}, f, sort_keys=False, width=1000)
 
 
 def finish(study: optuna.Study, objective: Objective, test: dict, tune: TuneConfig, paths: TuningPaths,
@@ -751,7 +756,8 @@ def finish(study: optuna.Study, objective: Objective, test: dict, tune: TuneConf
         importance = importances(study, tune.space, objective.model, imu_len, dvl_len, objective.seed)
     except Exception as err:  # noqa: BLE001 - too few trials or nothing to explain: a figure says so
         importance = f"no importance: {err}"
-    importance_figure(importance, paths.importance_figure)
+    n_complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+    importance_figure(importance, n_complete, paths.importance_figure)
     summary = {"study": study.study_name, "storage": storage.url, "fold": tune.fold, "n_trials": tune.n_trials,
                "trials": trial_counts(study),
                "best": {"trial": number, "val_loss": value, "params": {**asdict(model), "lr": lr}},
@@ -762,8 +768,7 @@ def finish(study: optuna.Study, objective: Objective, test: dict, tune: TuneConf
     write_json(paths.summary, summary)
     if track is not None:
         sync_tracking(study, track)
-        numbers = {k: v for k, v in tracking.flatten({"heldout": compared}).items() if _is_number(v)}
-        tracking.log_metrics(track.client, track.parent_id, {"best_val_loss": value, **numbers})
+        tracking.log_metrics(track.client, track.parent_id, {"best_val_loss": value, "heldout": compared})
         for p in (paths.summary, paths.best_params, paths.trials, paths.history_figure, paths.importance_figure):
             track.client.log_artifact(track.parent_id, str(p))
         track.client.set_terminated(track.parent_id)
