@@ -66,8 +66,8 @@ train:
   fold: all
   lr: 0.001
   batch_size: 64
-  max_epochs: 30
-  patience: 5
+  max_epochs: 12
+  patience: 4
   threads: 2
   resume: true
   target: residual

@@ -1,14 +1,16 @@
 """Prints JSON: training throughput, FLOPs, share of the matmul peak, forecast latency, peak RSS.
 
-    python benchmarks/speed.py [--threads 2] [--batch-size 64] [--seconds 10]
+    python benchmarks/speed.py [--threads 2] [--batch-size 64] [--seconds 10] [--compile]
 
 The Table 1 model on random data of the real shapes (IMU (B, 100, 6), DVL (B, 3, 3)),
-trained with Adam + MSE. This machine's VMs stall now and then for milliseconds, so step
-times are reported as medians as well as the plain mean throughput.
+trained with MSE and Adam (fused, its CPU kernel; plain Adam alongside). The machine is
+shared and stalls now and then, so throughput is the median over short windows, fused and
+plain interleaved, and the load average at the start says whether something else ran.
 """
 
 import argparse
 import json
+import os
 import platform
 import resource
 import statistics
@@ -57,16 +59,24 @@ def time_calls(f, seconds: float, warmup: int = 5) -> list[float]:
     return times
 
 
-def train_step_times(model, imu, dvl, y, seconds: float, fused: bool) -> list[float]:
-    """Returns the durations [s] of Adam + MSE training steps."""
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3, fused=fused)
+def train_rates(model, imu, dvl, y, seconds: float, windows: int = 10) -> dict[str, list[float]]:
+    """Returns the samples/s of each window of Adam + MSE steps, fused and plain Adam interleaved."""
+    opts = {
+        "fused": torch.optim.Adam(model.parameters(), lr=1e-3, fused=True),
+        "plain": torch.optim.Adam(model.parameters(), lr=1e-3),
+    }
 
-    def step():
+    def step(opt):
         opt.zero_grad(set_to_none=True)
         F.mse_loss(model(imu, dvl), y).backward()
         opt.step()
 
-    return time_calls(step, seconds)
+    rates = {name: [] for name in opts}
+    for _ in range(windows):
+        for name, opt in opts.items():
+            times = time_calls(lambda: step(opt), seconds / windows / 2, warmup=2)
+            rates[name].append(imu.shape[0] * len(times) / sum(times))
+    return rates
 
 
 def matmul_flops(seconds: float) -> dict[int, float]:
@@ -78,12 +88,37 @@ def matmul_flops(seconds: float) -> dict[int, float]:
     return rates
 
 
+def compiled_latency(model, imu, dvl, seconds: float) -> dict:
+    """Returns the median latency [ms] of the inductor-compiled forecast and its gap to eager."""
+    import torch._inductor.config as inductor
+
+    # Freezing folds the weights in as constants; the C++ wrapper drops the Python launcher.
+    inductor.freezing, inductor.cpp_wrapper = True, True
+    with torch.no_grad():
+        t0 = time.perf_counter()
+        fast = torch.compile(model, dynamic=False)
+        out = fast(imu, dvl)
+        compile_s = time.perf_counter() - t0
+        lat = time_calls(lambda: fast(imu, dvl), seconds, warmup=50)
+        return {
+            "compiled_forecast_latency_ms_1thread_median": round(1e3 * statistics.median(lat), 3),
+            "compiled_compile_s": round(compile_s, 1),
+            "compiled_max_abs_diff_to_eager": float((out - model(imu, dvl)).abs().max()),
+            "compiled_repeatable": bool(torch.equal(fast(imu, dvl), fast(imu, dvl))),
+        }
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=torch.get_num_threads())
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--seconds", type=float, default=10.0, help="length of each measurement")
+    p.add_argument(
+        "--compile", action="store_true",
+        help="also time the forecast of torch.compile(freezing, C++ wrapper); about 20 s to compile",
+    )
     args = p.parse_args()
+    load_at_start = os.getloadavg()[0]
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     g = torch.Generator().manual_seed(0)
@@ -95,16 +130,18 @@ def main():
     flops_per_sample = fwd_bwd / B
     mm = matmul_flops(args.seconds)
     mm_peak = max(mm.values())
-    fused = train_step_times(model, imu, dvl, y, args.seconds, fused=True)
-    plain = train_step_times(model, imu, dvl, y, args.seconds / 2, fused=False)
-    med = statistics.median(fused)
-    achieved = flops_per_sample * B / med
+    rates = train_rates(model, imu, dvl, y, 2 * args.seconds)
+    rate = statistics.median(rates["fused"])
+    achieved = flops_per_sample * rate
 
     model.eval()
     imu1, dvl1, _ = random_batch(1, g)
     torch.set_num_threads(1)
     with torch.inference_mode():
         lat = time_calls(lambda: model(imu1, dvl1), args.seconds / 2, warmup=50)
+    compiled = {}
+    if args.compile:
+        compiled = compiled_latency(model, imu1, dvl1, args.seconds / 2)
     torch.set_num_threads(args.threads)
 
     print(json.dumps({
@@ -112,10 +149,9 @@ def main():
         "torch": torch.__version__,
         "batch_size": B,
         "parameters": count_parameters(model),
-        "train_samples_per_s": round(B * len(fused) / sum(fused), 1),
-        "train_samples_per_s_median_step": round(B / med, 1),
-        "train_step_ms_median": round(1e3 * med, 2),
-        "train_samples_per_s_median_step_unfused_adam": round(B / statistics.median(plain), 1),
+        "train_samples_per_s": round(rate, 1),
+        "train_samples_per_s_best_window": round(max(rates["fused"]), 1),
+        "train_samples_per_s_plain_adam": round(statistics.median(rates["plain"]), 1),
         "flops_per_sample_forward": fwd // B,
         "flops_per_sample_train_step": fwd_bwd // B,
         "achieved_gflops": round(achieved / 1e9, 1),
@@ -123,7 +159,9 @@ def main():
         "achieved_over_matmul_peak": round(achieved / mm_peak, 3),
         "forecast_latency_ms_1thread_median": round(1e3 * statistics.median(lat), 3),
         "forecast_latency_ms_1thread_p90": round(1e3 * sorted(lat)[int(0.9 * len(lat))], 3),
+        **compiled,
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "loadavg_1min_at_start": round(load_at_start, 2),
     }, indent=2))
 
 

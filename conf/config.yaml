@@ -74,8 +74,8 @@ train:
   fold: all               # a test mission, or all (Hydra sweeps); DVC runs one stage per fold
   lr: 0.001
   batch_size: 64
-  max_epochs: 30
-  patience: 5             # early stopping on the validation loss
+  max_epochs: 12          # the default run fits its 20-minute budget; profile=paper trains longer
+  patience: 4             # early stopping on the validation loss
   threads: 2
   resume: true            # continue an interrupted fold from its last checkpoint
   target: residual        # what the network regresses: residual (v - MA of the past) or velocity

@@ -1,11 +1,12 @@
-"""DVC stage `evaluate`: reports/metrics.json from every fold's predictions, logged to the parent run."""
+"""DVC stage `evaluate`: reports/metrics.json from every fold's predictions and reports/horizon.json from
+their long-outage forecasts, logged to the parent run."""
 from pathlib import Path
 
 import hydra
 
 from stbeamsnet import tracking
 from stbeamsnet.config import plain
-from stbeamsnet.experiment import evaluate
+from stbeamsnet.experiment import evaluate, evaluate_horizon, log_curves
 from stbeamsnet.io import one_line_errors
 
 
@@ -14,14 +15,21 @@ from stbeamsnet.io import one_line_errors
 def main(cfg) -> None:
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
     metrics = evaluate(Path(cfg.paths.predictions), list(cfg.split.test_missions), Path(cfg.paths.metrics))
+    # The GT attitude is exact only on the simulated missions: there the position error is meaningful.
+    simulated = Path(cfg.data.raw_dir).resolve() == Path(cfg.paths.simulated).resolve()
+    horizon = evaluate_horizon(Path(cfg.paths.horizon), list(cfg.split.test_missions),
+                               Path(cfg.paths.horizon_metrics), nav_frame=simulated)
     mlflow_client = tracking.client(cfg.mlflow.tracking_uri)
     exp_id = tracking.experiment_id(mlflow_client, cfg.mlflow.experiment)
     parent = tracking.parent_run(mlflow_client, exp_id, plain(cfg), None, f"pipeline ({cfg.profile_name})")
     tracking.log_metrics(mlflow_client, parent, metrics["overall"], prefix="overall.")
+    log_curves(mlflow_client, parent, horizon, prefix="horizon.")
     mlflow_client.log_artifact(parent, cfg.paths.metrics)
+    mlflow_client.log_artifact(parent, cfg.paths.horizon_metrics)
     mlflow_client.set_terminated(parent)
     for method, m in metrics["overall"].items():
         print(f"evaluate: {method:12s} rmse {m['rmse']:.4f} m/s  ({m['rmse_pct']:.2f} %)")
+    print(f"evaluate: {horizon['outages']} outages of {cfg.horizon.max_s} s in {cfg.paths.horizon_metrics}")
 
 
 if __name__ == "__main__":

@@ -17,14 +17,17 @@ def main(cfg) -> None:
     paths = ReportPaths.under(Path(cfg.paths.metrics).parent, Path(cfg.paths.figures))
     inputs = read_inputs(Path(cfg.paths.metrics), Path(cfg.paths.predictions), Path(cfg.paths.dataset),
                          Path(cfg.paths.tuning), Path(cfg.paths.figures), Path(cfg.calibrate.out_json),
-                         params=params, provenance=provenance(params, tracking.git_commit()))
+                         params=params, provenance=provenance(params, tracking.git_commit()),
+                         horizon_path=Path(cfg.paths.horizon_metrics))
     written = write_report(inputs, paths)
     mlflow_client = tracking.client(cfg.mlflow.tracking_uri)
     exp_id = tracking.experiment_id(mlflow_client, cfg.mlflow.experiment)
     parent = tracking.parent_run(mlflow_client, exp_id, params, None, f"pipeline ({cfg.profile_name})")
     for path in (paths.markdown, paths.html, paths.comparison):
         mlflow_client.log_artifact(parent, str(path), "report")
-    mlflow_client.log_artifact(parent, str(paths.density_figure), "report/figures")
+    for figure in (paths.density_figure, paths.horizon_figure, paths.distance_figure):
+        if figure.exists():
+            mlflow_client.log_artifact(parent, str(figure), "report/figures")
     mlflow_client.log_artifacts(parent, str(paths.traces), "report/figures/traces")
     mlflow_client.log_artifacts(parent, str(paths.plots), "report/plots")
     tracking.log_metrics(mlflow_client, parent, read_json(paths.comparison), prefix="report.")

@@ -1,7 +1,8 @@
 """DVC stage `train` (one per fold) and Hydra sweeps: `python -m pipeline.train -m model.D=32,64`.
 
 Run by DVC, the fold's outs go to their fixed paths. In a Hydra multirun they go to the job's own
-folder under outputs/multirun/, so a sweep never touches the DVC outs.
+folder under outputs/multirun/, so a sweep never touches the DVC outs. Besides the predictions, each
+fold writes its test mission's long-outage forecasts (horizon.*) and its onboard model, model.ts.
 """
 from pathlib import Path
 
@@ -11,7 +12,8 @@ from hydra.types import RunMode
 
 from stbeamsnet import tracking
 from stbeamsnet.config import plain, to_dataclass
-from stbeamsnet.experiment import FoldOutputs, Tracking, evaluate, read_stats, run_fold
+from stbeamsnet.experiment import FoldOutputs, Tracking, evaluate, evaluate_horizon, read_stats, run_fold
+from stbeamsnet.horizon import HorizonConfig, check_horizon
 from stbeamsnet.io import one_line_errors
 from stbeamsnet.model import ModelConfig
 from stbeamsnet.splits import read_folds
@@ -24,6 +26,8 @@ from stbeamsnet.windows import load
 def main(cfg) -> None:
     model = to_dataclass(ModelConfig, cfg.model, "model")
     train = to_dataclass(TrainConfig, cfg.train, "train")
+    horizon = to_dataclass(HorizonConfig, cfg.horizon, "horizon")
+    check_horizon(horizon)
     if train.fold != "all" and train.fold not in cfg.split.test_missions:
         raise ValueError(f"train.fold: {train.fold} is not in split.test_missions "
                          f"({', '.join(cfg.split.test_missions)}) nor 'all'")
@@ -41,12 +45,15 @@ def main(cfg) -> None:
     for name in names:
         outputs = FoldOutputs(model_dir=root / cfg.paths.models / name,
                               predictions=root / cfg.paths.predictions / f"{name}.csv",
-                              metrics=root / cfg.paths.fold_metrics / f"{name}.json")
+                              metrics=root / cfg.paths.fold_metrics / f"{name}.json",
+                              horizon=root / cfg.paths.horizon / f"{name}.csv")
         metrics = run_fold(samples, folds[name], read_stats(Path(cfg.paths.split), name), model, train, cfg.seed,
-                           cfg.dataset.train_on, outputs, track)
+                           cfg.dataset.train_on, outputs, track, horizon_s=horizon.max_s)
         print(f"train {name}: " + ", ".join(f"{m} rmse {v['rmse']:.4f}" for m, v in metrics.items()))
     if sweep:
         evaluate(root / cfg.paths.predictions, names, root / cfg.paths.metrics)
+        simulated = Path(cfg.data.raw_dir).resolve() == Path(cfg.paths.simulated).resolve()
+        evaluate_horizon(root / cfg.paths.horizon, names, root / cfg.paths.horizon_metrics, nav_frame=simulated)
 
 
 if __name__ == "__main__":

@@ -19,11 +19,11 @@ def test_registry_has_the_three_methods():
 
 
 def test_moving_average_by_hand():
-    np.testing.assert_allclose(BASELINES["ma"](DVL, IMU, 0.01), [[2.0, 0.0, 0.0], [2.0, 3.0, 5.0]])
+    np.testing.assert_allclose(BASELINES["ma"](DVL, IMU, 1.0), [[2.0, 0.0, 0.0], [2.0, 3.0, 5.0]])
 
 
 def test_last_value_by_hand():
-    out = BASELINES["last"](DVL, IMU, 0.01)
+    out = BASELINES["last"](DVL, IMU, 1.0)
     np.testing.assert_array_equal(out, [[3.0, 0.0, 0.0], [4.0, 5.0, 9.0]])
     out[:] = 0.0  # a copy: the input is untouched
     assert DVL[1, 2, 2] == 9.0
@@ -31,22 +31,22 @@ def test_last_value_by_hand():
 
 def test_linear_by_hand():
     # row 0 lies on a line: 4; row 1: (4 v3 + v2 - 2 v1) / 3 = [5, 6, 11]
-    np.testing.assert_allclose(BASELINES["linear"](DVL, IMU, 0.01), [[4.0, 0.0, 0.0], [5.0, 6.0, 11.0]])
+    np.testing.assert_allclose(BASELINES["linear"](DVL, IMU, 1.0), [[4.0, 0.0, 0.0], [5.0, 6.0, 11.0]])
     # n = 2: two-point extrapolation; n = 1: the last value
-    np.testing.assert_allclose(BASELINES["linear"](DVL[:, 1:], IMU, 0.01), [[4.0, 0.0, 0.0], [7.0, 8.0, 15.0]])
-    np.testing.assert_allclose(BASELINES["linear"](DVL[:, 2:], IMU, 0.01), DVL[:, 2])
+    np.testing.assert_allclose(BASELINES["linear"](DVL[:, 1:], IMU, 1.0), [[4.0, 0.0, 0.0], [7.0, 8.0, 15.0]])
+    np.testing.assert_allclose(BASELINES["linear"](DVL[:, 2:], IMU, 1.0), DVL[:, 2])
 
 
 @pytest.mark.parametrize("name", sorted(BASELINES))
 def test_every_baseline_returns_one_vector_per_epoch(name):
     rng = np.random.default_rng(0)
-    out = BASELINES[name](rng.normal(size=(7, 3, 3)), rng.normal(size=(7, 100, 6)), 0.01)
+    out = BASELINES[name](rng.normal(size=(7, 3, 3)), rng.normal(size=(7, 100, 6)), 1.0)
     assert out.shape == (7, 3) and np.isfinite(out).all()
 
 
 def test_bad_shapes_are_refused():
     with pytest.raises(ValueError, match=r"dvl_past must be \(N, n >= 1, 3\)"):
-        BASELINES["ma"](np.zeros((2, 3)), IMU, 0.01)
+        BASELINES["ma"](np.zeros((2, 3)), IMU, 1.0)
     with pytest.raises(ValueError, match=r"imu must be \(N=2, L, 6\)"):
         BASELINES["ma"](DVL, np.zeros((3, 100, 6)), 0.01)
 
@@ -58,7 +58,7 @@ def test_a_new_method_is_added_in_one_place():
         def zero(dvl_past, imu, dt_s):
             return np.zeros((len(dvl_past), 3))
 
-        np.testing.assert_array_equal(BASELINES["zero"](DVL, IMU, 0.01), np.zeros((2, 3)))
+        np.testing.assert_array_equal(BASELINES["zero"](DVL, IMU, 1.0), np.zeros((2, 3)))
         with pytest.raises(ValueError, match="'zero' is already registered"):
             baseline("zero")(zero)
     finally:

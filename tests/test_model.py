@@ -106,6 +106,15 @@ def test_same_seed_same_numbers_and_every_parameter_learns():
     assert unused == []
 
 
+def test_runs_under_deterministic_algorithms():
+    torch.use_deterministic_algorithms(True)
+    try:
+        out1, _ = _step(0)
+    finally:
+        torch.use_deterministic_algorithms(False)
+    assert torch.equal(out1, _step(0)[0])
+
+
 def test_samples_in_a_batch_do_not_interact():
     torch.manual_seed(0)
     model = STBeamsNet(TINY)

@@ -13,6 +13,8 @@ import pandas as pd
 import pytest
 import yaml
 
+from stbeamsnet.baselines import BASELINES
+
 ROOT = Path(__file__).resolve().parents[1]
 COPIED = ["conf", "pipeline", "src", "dvc.yaml", ".dvc/config", ".dvcignore", ".gitignore"]
 
@@ -62,8 +64,13 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
         assert f"Running stage '{stage}'" in log
     metrics = json.loads((project / "reports/metrics.json").read_text())
     assert sorted(metrics["folds"]) == sorted(folds)
-    methods = {"st_beamsnet", "ma", "last", "linear"}
+    methods = {"st_beamsnet", *BASELINES, "oracle"}
     assert set(metrics["overall"]) == methods
+    horizon = json.loads((project / "reports/horizon.json").read_text())
+    assert horizon["steps"] == list(range(1, params["horizon"]["max_s"] + 1)) and horizon["nav_frame"]
+    assert set(horizon["methods"]) == methods and sorted(horizon["folds"]) == sorted(folds)
+    report = (project / "reports/report.md").read_text()
+    assert "## Noise floor" in report and "## Longer outages" in report and "## What the error costs" in report
     for fold in folds:
         table = pd.read_csv(project / "reports/predictions" / f"{fold}.csv")
         assert list(table.columns[:5]) == ["mission", "t_s", "vx_true", "vy_true", "vz_true"]
@@ -73,6 +80,9 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
         samples_per_mission = int(params["simulate"]["duration_s"]) // params["outage"]["period_s"]
         assert abs(len(table) - samples_per_mission) <= 1
         assert (project / "models" / fold / "best.ckpt").exists()
+        assert (project / "models" / fold / "model.ts").exists()
+        long = pd.read_csv(project / "reports/horizon" / f"{fold}.csv")
+        assert set(long["mission"]) == {fold} and long["step"].max() == params["horizon"]["max_s"]
     shown = dvc(project, "metrics", "show")
     assert "overall.ma.rmse" in shown or "ma.rmse" in shown
 

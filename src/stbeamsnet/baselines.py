@@ -2,8 +2,9 @@
 
     f(dvl_past (N, n, 3) oldest first, imu (N, L, 6), dt_s) -> (N, 3) forecast body velocity
 
-dvl_past holds the n measured DVL velocity vectors before the outage epoch, one DVL period
-apart; imu the L IMU samples since the last of them; dt_s the IMU sample interval [s]. A
+dvl_past holds the n measured DVL velocity vectors before the outage epoch; imu the L IMU
+samples since the last of them; dt_s the DVL period [s]: the spacing of the past vectors and
+the time from the last one to the forecast epoch (so the IMU interval is dt_s / L). A
 forecaster may ignore any argument. To add one, decorate a function with @baseline("name"):
 it joins BASELINES, which the train stage runs and the report compares, under that name.
 """

@@ -1,5 +1,9 @@
 """One fold of the experiment: train ST-BeamsNet, forecast the test mission's outages with every method.
 
+Every method: ST-BeamsNet, the baselines and the noise-floor oracle. An outage of several epochs is
+forecast recursively (horizon.py); the fold also forecasts the test mission under long outages (the
+horizon evaluation) and exports its model for onboard use (export.py).
+
 Used by the DVC train stage (outs at fixed paths) and by Hydra sweeps (outs in the sweep's folder).
 """
 from __future__ import annotations
@@ -12,6 +16,9 @@ import pandas as pd
 
 from stbeamsnet import tracking
 from stbeamsnet.baselines import BASELINES
+from stbeamsnet.export import export_torchscript
+from stbeamsnet.horizon import (ORACLE, Forecaster, horizon_metrics, long_outages, methods_of, oracle_forecast,
+                                outage_steps, recursive_forecast)
 from stbeamsnet.io import atomic_file, read_json, write_json
 from stbeamsnet.metrics import speed_metrics
 from stbeamsnet.model import ModelConfig, check_config
@@ -25,9 +32,10 @@ AXES = ("vx", "vy", "vz")
 
 @dataclass(frozen=True)
 class FoldOutputs:
-    model_dir: Path          # checkpoints: best.ckpt (the model), last.ckpt (resume)
+    model_dir: Path          # checkpoints: best.ckpt (the model), last.ckpt (resume); model.ts (onboard export)
     predictions: Path        # <fold>.csv
     metrics: Path            # <fold>.json
+    horizon: Path | None = None  # <fold>.csv: forecasts of the test mission under long outages
 
 
 @dataclass(frozen=True)
@@ -46,11 +54,24 @@ def fold_samples(samples: dict, fold: Fold, train_on: str) -> tuple[dict, dict, 
     return train, val, test
 
 
-def method_forecasts(module, test: dict) -> dict[str, np.ndarray]:
-    """Return every method's forecasts (N, 3) of the test samples, ST-BeamsNet first."""
-    out = {MODEL: forecast(module, test["imu"], test["dvl_past"])}
+def forecasters(module, dt_s: float) -> dict[str, Forecaster]:
+    """Return every forecasting method as f(imu, dvl_past) -> (N, 3): ST-BeamsNet first, then the baselines."""
+    out = {MODEL: lambda imu, dvl: forecast(module, imu, dvl)}
     for name, method in BASELINES.items():
-        out[name] = np.asarray(method(test["dvl_past"].astype(np.float64), test["imu"], float(np.median(test["dt_s"]))))
+        out[name] = lambda imu, dvl, method=method: np.asarray(method(dvl, imu, dt_s))
+    return out
+
+
+def method_forecasts(module, test: dict, step: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Return every method's forecasts (N, 3) of the test samples, ST-BeamsNet first and the oracle last.
+
+    Samples of consecutive epochs form one outage, forecast recursively; `step` (each sample's step in
+    its outage) defaults to the runs of consecutive epochs in `test`.
+    """
+    step = outage_steps(test["mission"], test["epoch"]) if step is None else step
+    out = {name: recursive_forecast(f, test["imu"], test["dvl_past"], step)
+           for name, f in forecasters(module, float(np.median(test["dt_s"])) if len(step) else 1.0).items()}
+    out[ORACLE] = oracle_forecast(test["dvl_past"], test["dvl_past_clean"], test["target"], step)
     return out
 
 
@@ -63,9 +84,16 @@ def predictions_table(test: dict, forecasts: dict[str, np.ndarray]) -> pd.DataFr
     return pd.DataFrame(table)
 
 
-def methods_of(table: pd.DataFrame) -> list[str]:
-    """Return the method names present in a predictions table, in column order."""
-    return [c[:-3] for c in table.columns if c.endswith("_vx") and c != "vx_true"]
+def horizon_table(module, mission_samples: dict, max_s: int) -> pd.DataFrame:
+    """Return every method's forecasts of one mission's long outages: one row per outage and step (1..max_s),
+    with the interval, the GT attitude and the true vector of each step."""
+    outages = long_outages(mission_samples, max_s)
+    forecasts = predictions_table(outages, method_forecasts(module, outages, outages["step"]))
+    roll, pitch, yaw = outages["attitude"].T
+    front = pd.DataFrame({"mission": outages["mission"], "outage": outages["outage"], "step": outages["step"] + 1,
+                          "t_s": outages["t_s"], "dt_s": outages["dt_s"], "gt_roll": roll, "gt_pitch": pitch,
+                          "gt_yaw": yaw})
+    return pd.concat([front, forecasts.drop(columns=["mission", "t_s"])], axis=1)
 
 
 def table_metrics(table: pd.DataFrame) -> dict[str, dict]:
@@ -75,8 +103,10 @@ def table_metrics(table: pd.DataFrame) -> dict[str, dict]:
 
 
 def run_fold(samples: dict, fold: Fold, stats: dict, model: ModelConfig, train: TrainConfig, seed: int,
-             train_on: str, outputs: FoldOutputs, track: Tracking | None, progress: bool = True) -> dict:
-    """Train one fold, write its predictions and metrics, log it to MLflow; return its metrics."""
+             train_on: str, outputs: FoldOutputs, track: Tracking | None, progress: bool = True,
+             horizon_s: int = 30) -> dict:
+    """Train one fold, write its predictions, metrics, long-outage forecasts and onboard model, log it to MLflow;
+    return its metrics."""
     train_s, val_s, test_s = fold_samples(samples, fold, train_on)
     check_config(model, imu_len=train_s["imu"].shape[1], dvl_len=train_s["dvl_past"].shape[1])
     logger, run_id, mlflow_client = False, None, None
@@ -97,14 +127,24 @@ def run_fold(samples: dict, fold: Fold, stats: dict, model: ModelConfig, train: 
         table.to_csv(f, index=False, float_format="%.6f")
     metrics = table_metrics(pd.read_csv(outputs.predictions))
     write_json(outputs.metrics, metrics)
+    curves = None
+    if outputs.horizon is not None:
+        long = horizon_table(module, select(samples, samples["mission"] == fold.test), horizon_s)
+        with atomic_file(outputs.horizon) as f:
+            long.to_csv(f, index=False, float_format="%.6f")
+        curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
+    export_torchscript(module, outputs.model_dir / "model.ts", {"fold": fold.name, "fit_missions": list(fold.fit)})
     if track is not None:
         from stbeamsnet.plots import forecast_figure
 
         tracking.log_metrics(mlflow_client, run_id, metrics, prefix="test.")
+        if curves is not None:
+            log_curves(mlflow_client, run_id, curves, prefix="horizon.")
         figure = outputs.predictions.with_suffix(".png")
         forecast_figure(table, fold.name, figure)
-        for path in (outputs.predictions, figure, outputs.model_dir / "best.ckpt"):
-            if path.exists():
+        for path in (outputs.predictions, figure, outputs.model_dir / "best.ckpt", outputs.model_dir / "model.ts",
+                     outputs.horizon):
+            if path is not None and path.exists():
                 mlflow_client.log_artifact(run_id, str(path))
         figure.unlink(missing_ok=True)
         mlflow_client.set_terminated(run_id)
@@ -130,6 +170,33 @@ def evaluate(predictions_dir: Path, folds: list[str], out_path: Path) -> dict:
     metrics = summarise({f: table_metrics(t) for f, t in tables.items()}, list(tables.values()))
     write_json(out_path, metrics)
     return metrics
+
+
+def evaluate_horizon(horizon_dir: Path, folds: list[str], out_path: Path, nav_frame: bool) -> dict:
+    """Write horizon.json from the folds' long-outage forecasts: pooled curves per method, and per fold; return it.
+
+    `nav_frame`: the GT attitude is exact (simulated missions), so the horizontal position error is meaningful.
+    """
+    tables = {f: pd.read_csv(Path(horizon_dir) / f"{f}.csv") for f in folds}
+    pooled = horizon_metrics(pd.concat(list(tables.values()), ignore_index=True), nav_frame)
+    out = {**pooled, "nav_frame": nav_frame,
+           "folds": {f: {"outages": m["outages"], "methods": {k: {"rmse": v["rmse"]} for k, v in m["methods"].items()}}
+                     for f, m in ((f, horizon_metrics(t, nav_frame=False)) for f, t in tables.items())}}
+    write_json(out_path, out)
+    return out
+
+
+def log_curves(mlflow_client, run_id: str, curves: dict, prefix: str = "") -> None:
+    """Log horizon curves to MLflow as `prefix<method>.<metric>`, one value per outage step (MLflow's step)."""
+    from mlflow.entities import Metric
+    import time
+
+    now = int(time.time() * 1000)
+    metrics = [Metric(f"{prefix}{method}.{name}", float(v), now, step)
+               for method, values in curves["methods"].items() for name, series in values.items()
+               for step, v in zip(curves["steps"], series)]
+    for i in range(0, len(metrics), 1000):  # MLflow's batch limit
+        mlflow_client.log_batch(run_id, metrics=metrics[i:i + 1000])
 
 
 def read_stats(split_dir: Path, fold: str) -> dict:

@@ -1,4 +1,5 @@
-"""Figures: forecast-vs-truth traces of a test mission, the speed-error density of the paper's Fig. 4.
+"""Figures: forecast-vs-truth traces of a test mission, the speed-error density of the paper's Fig. 4,
+error curves against the outage horizon.
 
 Every figure is saved by `save`, without the Software metadata, so equal data give equal bytes.
 """
@@ -116,5 +117,29 @@ def trace_figure(table: pd.DataFrame, title: str, path: Path, methods: list[str]
     top.legend(ncol=len(methods) + 1, fontsize=8, loc="best")
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return save(fig, path)
+
+
+def curves_figure(x, panels: list[tuple[str, dict[str, list[float]]]], labels: dict[str, str], xlabel: str,
+                  title: str, path: Path, reference: str | None = None) -> Path:
+    """Write one panel per (y label, {method: values against x}); the `reference` method is drawn dashed black.
+
+    A method keeps its colour in every panel. The y axis is logarithmic: errors that grow with the
+    horizon span decades between methods, and the small ones matter as much.
+    """
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 + 4.6 * len(panels), 3.6), squeeze=False)
+    colours = {m: f"C{i}" for i, m in enumerate(dict.fromkeys(m for _, curves in panels for m in curves))}
+    for ax, (ylabel, curves) in zip(axes[0], panels):
+        for m, values in curves.items():
+            style = dict(color="k", ls="--", lw=1.2) if m == reference else dict(color=colours[m], ls="-", lw=1.5)
+            ax.plot(x, values, marker=".", ms=4, label=labels[m], **style)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_xlim(left=0)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].legend(fontsize=8, loc="upper left")
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return save(fig, path)

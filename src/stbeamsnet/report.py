@@ -1,8 +1,9 @@
-"""The report: Table 2 against the moving average, the leave-one-mission-out folds, Fig. 4, traces,
-the tuning summary, the data and the provenance, as Markdown and as one self-contained HTML page.
+"""The report: Table 2 against the moving average, the noise floor, the leave-one-mission-out folds,
+Fig. 4, traces, the error against the outage horizon and what it costs in distance, the tuning summary,
+the data and the provenance, as Markdown and as one self-contained HTML page.
 
 It reads stage outputs only and never retrains. Every number of the results comes from
-metrics.json or the prediction files. The report is a list of blocks rendered twice from the same
+metrics.json, horizon.json or the prediction files. The report is a list of blocks rendered twice from the same
 cells, so the Markdown and the HTML agree; nothing in it depends on the clock, so the same inputs
 give the same bytes.
 """
@@ -24,10 +25,10 @@ import yaml
 
 from stbeamsnet.io import atomic_dir, atomic_file, read_json, write_json
 from stbeamsnet.metrics import speed_errors
-from stbeamsnet.plots import AXES, density_grid, error_density_figure, kde, speed, trace_figure
+from stbeamsnet.plots import AXES, curves_figure, density_grid, error_density_figure, kde, speed, trace_figure
 
-MODEL, REFERENCE = "st_beamsnet", "ma"
-LABELS = {MODEL: "ST-BeamsNet", REFERENCE: "MA"}
+MODEL, REFERENCE, ORACLE = "st_beamsnet", "ma", "oracle"
+LABELS = {MODEL: "ST-BeamsNet", REFERENCE: "MA", ORACLE: "oracle"}
 
 # (key, label, decimals, higher is better): the rows of the paper's Table 2.
 METRICS = (("rmse", "RMSE [m/s]", 4, False), ("rmse_pct", "RMSE [%]", 3, False),
@@ -35,6 +36,9 @@ METRICS = (("rmse", "RMSE [m/s]", 4, False), ("rmse_pct", "RMSE [%]", 3, False),
            ("r2", "R^2", 4, True), ("vaf", "VAF [%]", 3, True))
 AXIS_DECIMALS = 4
 GAIN_DECIMALS = 1            # improvement over MA [%]
+RATIO_DECIMALS = 2           # RMSE as a multiple of the oracle's
+DISTANCE_DECIMALS = 2        # distance and position errors [m]
+COST_LENGTHS_S = (1, 2, 5, 10, 15, 20, 30)  # outage lengths of the cost table (and the longest evaluated)
 ERROR_DECIMALS = (4, 5)      # speed-error mean [m/s], variance [(m/s)^2]
 
 # The paper's published values (SPEC.md): Table 1, Table 2 (test mission of mean speed 1.14 m/s), Fig. 4.
@@ -53,7 +57,7 @@ class ReportPaths:
     html: Path
     comparison: Path         # headline numbers for `dvc metrics show`
     plots: Path              # CSVs for `dvc plots show`
-    figures: Path            # error_density.png and traces/<mission>.png; the tune stage writes beside them
+    figures: Path            # error_density.png, horizon figures, traces/<mission>.png; the tune stage's beside them
 
     @classmethod
     def under(cls, reports: Path, figures: Path) -> "ReportPaths":
@@ -72,11 +76,22 @@ class ReportPaths:
         """Return the folder of the per-mission trace figures."""
         return self.figures / "traces"
 
+    @property
+    def horizon_figure(self) -> Path:
+        """Return the path of the RMSE-against-horizon figure."""
+        return self.figures / "horizon_rmse.png"
+
+    @property
+    def distance_figure(self) -> Path:
+        """Return the path of the distance-error-against-outage-length figure."""
+        return self.figures / "outage_distance.png"
+
 
 @dataclass(frozen=True)
 class Inputs:
     metrics: dict                          # metrics.json
     predictions: dict[str, pd.DataFrame]   # fold (its test mission) -> predictions table
+    horizon: dict | None = None            # reports/horizon.json
     dataset: dict | None = None            # data/dataset/summary.json
     truth: dict[str, pd.DataFrame] | None = None   # mission -> t_s, speed at every epoch (the trace figures)
     tuning: dict | None = None             # reports/tuning/summary.json
@@ -107,8 +122,9 @@ def read_truth(samples_path: Path, missions: list[str]) -> dict[str, pd.DataFram
 
 
 def read_inputs(metrics_path: Path, predictions_dir: Path, dataset_dir: Path, tuning_dir: Path, figures_dir: Path,
-                calibration_path: Path, params: dict | None = None, provenance: dict | None = None) -> Inputs:
-    """Return the report's inputs; the dataset, tuning and calibration files may be missing."""
+                calibration_path: Path, params: dict | None = None, provenance: dict | None = None,
+                horizon_path: Path | None = None) -> Inputs:
+    """Return the report's inputs; the horizon, dataset, tuning and calibration files may be missing."""
     metrics_path = Path(metrics_path)
     if not metrics_path.exists():
         raise FileNotFoundError(f"{metrics_path}: missing; run the evaluate stage first (dvc repro evaluate)")
@@ -124,6 +140,7 @@ def read_inputs(metrics_path: Path, predictions_dir: Path, dataset_dir: Path, tu
     trials = tuning_dir / "trials.csv"
     figures = tuple(p for p in (figures_dir / "tuning_importance.png", figures_dir / "tuning_history.png") if p.exists())
     return Inputs(metrics=metrics, predictions=predictions,
+                  horizon=_optional_json(Path(horizon_path)) if horizon_path is not None else None,
                   dataset=_optional_json(Path(dataset_dir) / "summary.json"),
                   truth=read_truth(Path(dataset_dir) / "samples.npz", list(metrics["folds"])),
                   tuning=_optional_json(tuning_dir / "summary.json"),
@@ -212,10 +229,31 @@ def error_stats(predictions: dict[str, pd.DataFrame], names: list[str]) -> dict[
             for m, e in pooled_errors(predictions, names).items()}
 
 
-def comparison(metrics: dict, predictions: dict[str, pd.DataFrame]) -> dict:
-    """Return the report's headline numbers (for `dvc metrics show`): improvement over MA, speed-error stats."""
-    return {"improvement_over_ma_pct": improvements(metrics),
-            "speed_error": error_stats(predictions, methods(metrics))}
+def over_oracle(metrics: dict) -> dict[str, float]:
+    """Return {method: pooled RMSE / the oracle's} (1 would leave nothing to gain), the oracle excluded."""
+    overall = metrics["overall"]
+    if ORACLE not in overall:
+        return {}
+    floor = overall[ORACLE]["rmse"]
+    return {m: overall[m]["rmse"] / floor if floor > 0 else float("nan") for m in methods(metrics) if m != ORACLE}
+
+
+def at_lengths(horizon: dict) -> list[int]:
+    """Return the indices of horizon.json's steps shown in the cost table: COST_LENGTHS_S and the longest."""
+    steps = horizon["steps"]
+    wanted = set(COST_LENGTHS_S) | ({steps[-1]} if steps else set())
+    return [i for i, s in enumerate(steps) if s in wanted]
+
+
+def comparison(metrics: dict, predictions: dict[str, pd.DataFrame], horizon: dict | None = None) -> dict:
+    """Return the report's headline numbers (for `dvc metrics show`): improvement over MA, RMSE over the
+    oracle's, speed-error stats and, with horizon.json, the errors at the end of the longest outage."""
+    out = {"improvement_over_ma_pct": improvements(metrics), "rmse_over_oracle": over_oracle(metrics),
+           "speed_error": error_stats(predictions, methods(metrics))}
+    if horizon and horizon["steps"]:
+        out["longest_outage"] = {"length_s": horizon["steps"][-1],
+                                 **{m: {k: v[-1] for k, v in c.items()} for m, c in horizon["methods"].items()}}
+    return out
 
 
 # --- blocks: the report's content, rendered to Markdown and HTML ---------------------------------------
@@ -250,9 +288,13 @@ def image(path: Path, caption: str) -> Block:
     return Block("image", caption, path=Path(path))
 
 
-def _best(cells: list[str], higher_is_better: bool) -> list[str]:
-    """Return the cells with the best value in bold (several when tied at the printed precision)."""
-    values = [float(c) if c != "n/a" else math.nan for c in cells]
+def _best(cells: list[str], higher_is_better: bool, names: list[str] | None = None) -> list[str]:
+    """Return the cells with the best value in bold (several when tied at the printed precision).
+
+    With `names` (each cell's method), the oracle's cell competes with none: it is the floor, not a method.
+    """
+    competes = [m != ORACLE for m in names] if names is not None else [True] * len(cells)
+    values = [float(c) if c != "n/a" and ok else math.nan for c, ok in zip(cells, competes)]
     finite = [v for v in values if math.isfinite(v)]
     if len(finite) < 2:
         return cells
@@ -272,18 +314,19 @@ def table2(metrics: dict) -> list[Block]:
     for key, name, d, higher in METRICS:
         paper = [PAPER_TABLE2[MODEL][key], PAPER_TABLE2[REFERENCE][key]]
         paper_gain = gain(paper[0], paper[1], higher)
-        rows.append([name] + _best([fmt(overall[m][key], d) for m in names], higher)
+        rows.append([name] + _best([fmt(overall[m][key], d) for m in names], higher, names)
                     + [fmt(gains[m][key], GAIN_DECIMALS) for m in others]
                     + [f"{p:.3f}" for p in paper] + [fmt(paper_gain, GAIN_DECIMALS)])
     for axis in "xyz":
         ref = overall[REFERENCE]["vec_rmse"][axis] if REFERENCE in names else math.nan
         rows.append([f"RMSE v_{axis} [m/s]"]
-                    + _best([fmt(overall[m]["vec_rmse"][axis], AXIS_DECIMALS) for m in names], False)
+                    + _best([fmt(overall[m]["vec_rmse"][axis], AXIS_DECIMALS) for m in names], False, names)
                     + [fmt(gain(overall[m]["vec_rmse"][axis], ref, False), GAIN_DECIMALS) for m in others]
                     + ["-", "-", "-"])
     return [heading("Comparison with the moving average (Table 2)"),
             text("Speed metrics over the outage epochs of every test mission together (leave-one-mission-out), "
-                 "best method in bold. MA is the mean of the n past DVL vectors. \"vs MA\" is the improvement "
+                 "best method in bold (the oracle, a noise floor, is not a competitor). MA is the mean of the n "
+                 "past DVL vectors. \"vs MA\" is the improvement "
                  "over MA in %: the relative reduction of an error, the relative increase of R^2 and VAF. "
                  "The paper's columns are its published Table 2 (one test mission, mean speed "
                  f"{PAPER_MEAN_SPEED_MPS} m/s). The per-axis rows are the RMSE of each body-frame component."),
@@ -304,7 +347,87 @@ def headline(metrics: dict, predictions: dict[str, pd.DataFrame]) -> list[Block]
         lines.append(f"**{label(MODEL)} RMSE {fmt(overall[MODEL]['rmse'], 4)} m/s against "
                      f"{fmt(overall[REFERENCE]['rmse'], 4)} m/s for MA: {fmt(abs(g), GAIN_DECIMALS)} % {verdict}** "
                      f"(paper: {fmt(paper, GAIN_DECIMALS)} % better).")
+    ratios = over_oracle(metrics)
+    if ratios:
+        shown = [m for m in (MODEL, REFERENCE) if m in ratios]
+        lines.append(f"Noise floor (oracle): RMSE {fmt(overall[ORACLE]['rmse'], 4)} m/s; "
+                     + ", ".join(f"{label(m)} is {fmt(ratios[m], RATIO_DECIMALS)} x it" for m in shown) + ".")
     return [text(line) for line in lines]
+
+
+def noise_floor_section(metrics: dict) -> list[Block]:
+    """Return the noise-floor section: each method's RMSE, its margin over MA and its multiple of the oracle's."""
+    overall = metrics["overall"]
+    if ORACLE not in overall:
+        return []
+    ratios, gains, floor = over_oracle(metrics), improvements(metrics), overall[ORACLE]["rmse"]
+    rows = []
+    for m in methods(metrics):
+        margin = gains.get(m, {}).get("rmse", 0.0 if m == REFERENCE else math.nan)
+        rows.append([label(m), fmt(overall[m]["rmse"], 4), fmt(margin, GAIN_DECIMALS),
+                     fmt(ratios.get(m, 1.0), RATIO_DECIMALS), fmt(overall[m]["rmse"] - floor, 4)])
+    return [heading("Noise floor: how much is left to gain"),
+            text("The oracle knows the true velocity change from each of the n measured epochs before an outage "
+                 "to the missing one, moves each noisy past vector by it and averages them: its error is the DVL "
+                 "measurement noise alone, a floor that no forecaster from the same inputs beats by much. "
+                 "\"x oracle\" is a method's RMSE as a multiple of the oracle's (1.00 would leave nothing to gain); "
+                 "\"above the floor\" is the RMSE minus the oracle's."),
+            table(["method", "RMSE [m/s]", "vs MA [%]", "x oracle", "above the floor [m/s]"], rows)]
+
+
+def horizon_section(horizon: dict | None, names: list[str], figure: Path | None) -> list[Block]:
+    """Return the long-outage section: each method's speed RMSE at every step of the outage, and its figure."""
+    blocks = [heading("Longer outages: error against the outage horizon")]
+    if horizon is None:
+        return blocks + [text("No long-outage evaluation (`reports/horizon.json`); the train and evaluate stages "
+                              "write it (`dvc repro evaluate`).")]
+    shown = [m for m in names if m in horizon["methods"]] + [m for m in horizon["methods"] if m not in names]
+    steps = horizon["steps"]
+    blocks.append(text(
+        f"{horizon['outages']} complete outages of {steps[-1] if steps else 0} DVL epochs on the test missions, one "
+        "starting after every n measured epochs. Through an outage the IMU keeps arriving; each method forecasts "
+        "every missing epoch from that interval's IMU window and its n last vectors, its own forecasts once the "
+        "measured ones run out. The oracle moves the n vectors measured before the outage by the true velocity "
+        "change. Speed RMSE at each step over all outages, the best method (oracle aside) in bold."))
+    rows = []
+    for i, s in enumerate(steps):
+        rows.append([str(s), fmt(horizon["elapsed_s"][i], 2)]
+                    + _best([fmt(horizon["methods"][m]["rmse"][i], 4) for m in shown], False, shown))
+    blocks.append(table(["step", "time since the last DVL [s]"] + [f"{label(m)} RMSE [m/s]" for m in shown], rows))
+    if figure is not None:
+        blocks.append(image(figure, "Speed RMSE against the time since the last DVL measurement, per method."))
+    return blocks
+
+
+def cost_section(horizon: dict | None, names: list[str], figure: Path | None) -> list[Block]:
+    """Return what the error costs: the distance error (and navigation-frame position error) at an outage's end."""
+    blocks = [heading("What the error costs: distance through an outage")]
+    if horizon is None or not horizon["steps"]:
+        return blocks + [text("No long-outage evaluation (`reports/horizon.json`).")]
+    shown = [m for m in names if m in horizon["methods"]] + [m for m in horizon["methods"] if m not in names]
+    nav = bool(horizon.get("nav_frame"))
+    blocks.append(text(
+        "Each method's forecast speed integrated over an outage, minus the true distance travelled: the "
+        "along-track distance error at the outage's end, RMS over the outages, for each outage length. "
+        + ("On these simulated missions the GT attitude is exact, so the body-frame forecasts are also rotated "
+           "into the navigation frame with it and integrated: the horizontal position error at the outage's end."
+           if nav else "The missions are not the simulated ones (`data.raw_dir` is not `paths.simulated`): the GT "
+           "attitude is not exact, so no navigation-frame position error is given.")))
+    header = ["outage length [s]"] + [f"{label(m)} distance [m]" for m in shown]
+    header += [f"{label(m)} position [m]" for m in shown] if nav else []
+    rows = []
+    for i in at_lengths(horizon):
+        row = [str(horizon["steps"][i])]
+        row += _best([fmt(horizon["methods"][m]["distance_rms_m"][i], DISTANCE_DECIMALS) for m in shown], False, shown)
+        if nav:
+            row += _best([fmt(horizon["methods"][m]["position_rms_m"][i], DISTANCE_DECIMALS) for m in shown], False,
+                         shown)
+        rows.append(row)
+    blocks.append(table(header, rows))
+    if figure is not None:
+        blocks.append(image(figure, "RMS along-track distance error" + (" and horizontal position error" if nav else "")
+                            + " at the end of an outage, against its length, per method."))
+    return blocks
 
 
 def folds_table(metrics: dict, predictions: dict[str, pd.DataFrame]) -> list[Block]:
@@ -315,7 +438,7 @@ def folds_table(metrics: dict, predictions: dict[str, pd.DataFrame]) -> list[Blo
     header += [f"{label(MODEL)} vs MA [%]"] if with_gain else []
     rows, fold_gains = [], []
     for fold, values in metrics["folds"].items():
-        row = [fold, str(len(predictions[fold]))] + _best([fmt(values[m]["rmse"], 4) for m in names], False)
+        row = [fold, str(len(predictions[fold]))] + _best([fmt(values[m]["rmse"], 4) for m in names], False, names)
         if with_gain:
             fold_gains.append(gain(values[MODEL]["rmse"], values[REFERENCE]["rmse"], False))
             row.append(fmt(fold_gains[-1], GAIN_DECIMALS))
@@ -469,16 +592,20 @@ def provenance_section(values: dict | None) -> list[Block]:
     return [heading("Provenance"), table(["", "value"], rows)] if rows else []
 
 
-def build(inputs: Inputs, density_figure: Path | None, traces: dict[str, Path]) -> list[Block]:
-    """Return the report's blocks, in reading order."""
+def build(inputs: Inputs, density_figure: Path | None, traces: dict[str, Path],
+          horizon_figures: dict[str, Path] | None = None) -> list[Block]:
+    """Return the report's blocks, in reading order; `horizon_figures` holds "rmse" and "distance"."""
     profile = (inputs.params or {}).get("profile_name")
     title = f"ST-BeamsNet: forecasts during complete DVL outages ({profile} profile)" if profile else \
         "ST-BeamsNet: forecasts during complete DVL outages"
     names = methods(inputs.metrics)
     stats = error_stats(inputs.predictions, names)
+    figures = horizon_figures or {}
     return ([heading(title, level=1)] + headline(inputs.metrics, inputs.predictions) + table2(inputs.metrics)
-            + folds_table(inputs.metrics, inputs.predictions)
+            + noise_floor_section(inputs.metrics) + folds_table(inputs.metrics, inputs.predictions)
             + density_section(stats, shown_methods(names), density_figure) + trace_section(traces)
+            + horizon_section(inputs.horizon, names, figures.get("rmse"))
+            + cost_section(inputs.horizon, names, figures.get("distance"))
             + tuning_section(inputs) + data_section(inputs) + provenance_section(inputs.provenance))
 
 
@@ -571,11 +698,42 @@ def write_plot_data(inputs: Inputs, shown: list[str], folder: Path) -> dict[str,
     speeds = pd.DataFrame({"sample": np.arange(len(table_)), "mission": table_["mission"], "t_s": table_["t_s"],
                            "truth": speed(table_, "true"),
                            **{m: speed(table_, m) for m in methods(inputs.metrics)}})
-    paths = {"density": folder / "error_density.csv", "speed": folder / "speed.csv"}
+    frames = {"density": density, "speed": speeds}
+    if inputs.horizon is not None:
+        h = inputs.horizon
+        frames["horizon_rmse"] = pd.DataFrame({"horizon_s": h["steps"], "elapsed_s": h["elapsed_s"],
+                                               **{m: c["rmse"] for m, c in h["methods"].items()}})
+        distance = {m: c["distance_rms_m"] for m, c in h["methods"].items()}
+        distance.update({f"{m}_position": c["position_rms_m"] for m, c in h["methods"].items()
+                         if "position_rms_m" in c})
+        frames["outage_distance"] = pd.DataFrame({"horizon_s": h["steps"], **distance})
+    names = {"density": "error_density.csv", "speed": "speed.csv", "horizon_rmse": "horizon_rmse.csv",
+             "outage_distance": "outage_distance.csv"}
+    paths = {k: folder / names[k] for k in frames}
     with atomic_dir(folder) as tmp:
-        density.to_csv(tmp / paths["density"].name, index=False, float_format="%.6f")
-        speeds.to_csv(tmp / paths["speed"].name, index=False, float_format="%.6f")
+        for k, frame in frames.items():
+            frame.to_csv(tmp / names[k], index=False, float_format="%.6f")
     return paths
+
+
+def write_horizon_figures(inputs: Inputs, paths: ReportPaths) -> dict[str, Path]:
+    """Write the RMSE-against-horizon and distance-against-length figures; return their paths ({} without them)."""
+    h = inputs.horizon
+    if h is None or not h["steps"]:
+        return {}
+    names = methods(inputs.metrics)
+    shown = [m for m in names if m in h["methods"]] + [m for m in h["methods"] if m not in names]
+    labels = {m: label(m) for m in shown}
+    rmse = curves_figure(h["elapsed_s"], [("speed RMSE [m/s]", {m: h["methods"][m]["rmse"] for m in shown})],
+                         labels, "time since the last DVL measurement [s]",
+                         f"Speed RMSE through {h['outages']} complete outages", paths.horizon_figure, reference=ORACLE)
+    panels = [("RMS along-track distance error [m]", {m: h["methods"][m]["distance_rms_m"] for m in shown})]
+    if h.get("nav_frame"):
+        panels.append(("RMS horizontal position error [m]", {m: h["methods"][m]["position_rms_m"] for m in shown}))
+    distance = curves_figure(h["elapsed_s"], panels, labels, "outage length [s]",
+                             "Error at the end of an outage, against its length", paths.distance_figure,
+                             reference=ORACLE)
+    return {"rmse": rmse, "distance": distance}
 
 
 def write_figures(inputs: Inputs, paths: ReportPaths) -> tuple[Path, dict[str, Path]]:
@@ -598,11 +756,13 @@ def write_figures(inputs: Inputs, paths: ReportPaths) -> tuple[Path, dict[str, P
 def write_report(inputs: Inputs, paths: ReportPaths) -> list[Path]:
     """Write report.md, report.html, their figures, the comparison metrics and the plot CSVs; return the paths."""
     density, traces = write_figures(inputs, paths)
+    horizon_figures = write_horizon_figures(inputs, paths)
     plots = write_plot_data(inputs, shown_methods(methods(inputs.metrics)), paths.plots)
-    write_json(paths.comparison, comparison(inputs.metrics, inputs.predictions))
-    blocks = build(inputs, density, traces)
+    write_json(paths.comparison, comparison(inputs.metrics, inputs.predictions, inputs.horizon))
+    blocks = build(inputs, density, traces, horizon_figures)
     with atomic_file(paths.markdown) as f:
         f.write(to_markdown(blocks, paths.markdown.parent))
     with atomic_file(paths.html) as f:
         f.write(to_html(blocks))
-    return [paths.markdown, paths.html, paths.comparison, density, *traces.values(), *plots.values()]
+    return [paths.markdown, paths.html, paths.comparison, density, *traces.values(), *horizon_figures.values(),
+            *plots.values()]

@@ -2,7 +2,8 @@
 
 A sample is one DVL epoch k: the IMU window of the interval (t_{k-1}, t_k] (the samples between the
 last DVL epoch and the target), the n previous *measured* DVL vectors (unit-under-test noise), and the
-clean DVL vector at k as the target.
+clean DVL vector at k as the target. It also keeps what only the scoring may use: the clean versions
+of the n past vectors (the noise-floor oracle) and the GT attitude at k (navigation-frame costs).
 
 Which epochs are used:
 - scored: the outage epochs of the test mission only (the vector removed every `period_s` seconds,
@@ -25,7 +26,7 @@ from stbeamsnet.beams import NoiseConfig, unit_under_test
 from stbeamsnet.io import atomic_dir, write_json
 from stbeamsnet.rawlog import imu_window_array
 
-ARRAYS = ("imu", "dvl_past", "target", "mission", "epoch", "t_s", "dt_s", "is_outage")
+ARRAYS = ("imu", "dvl_past", "dvl_past_clean", "target", "attitude", "mission", "epoch", "t_s", "dt_s", "is_outage")
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,9 @@ def build_windows(table: pd.DataFrame, mission: str, dataset: DatasetConfig, out
     return {
         "imu": imu_window_array(table, window)[rows].astype(np.float32),   # (N, window, 6)
         "dvl_past": v_measured[past].astype(np.float32),                     # (N, n, 3)
+        "dvl_past_clean": v_clean[past].astype(np.float32),                  # (N, n, 3) oracle only
         "target": v_clean[rows].astype(np.float32),                          # (N, 3)
+        "attitude": table[["gt_roll", "gt_pitch", "gt_yaw"]].to_numpy()[rows],  # (N, 3) [rad], scoring only
         "mission": np.full(len(rows), mission),
         "epoch": epoch[rows],
         "t_s": t_s[rows],
@@ -116,6 +119,10 @@ def save(samples: dict[str, np.ndarray], path) -> None:
 def load(path) -> dict[str, np.ndarray]:
     """Return the samples of an .npz file written by `save`."""
     with np.load(path, allow_pickle=False) as f:
+        missing = [name for name in ARRAYS if name not in f.files]
+        if missing:
+            raise ValueError(f"{path}: no {missing[0]} array, written by an older dataset stage; rerun it "
+                             "(dvc repro dataset)")
         return {name: f[name] for name in ARRAYS}
 
 
