@@ -158,3 +158,19 @@ def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tm
     assert "Running stage 'train@Trajectory1'" in log
     uninterrupted, _ = tiny
     assert (project / "reports/metrics.json").read_text() == (uninterrupted / "reports/metrics.json").read_text()
+
+
+def test_hydra_multirun_sweeps_each_combination_without_touching_dvc_outs(tiny):
+    project, _ = tiny
+    before = {p: p.read_bytes() for p in (project / "reports" / "predictions").glob("*.csv")}
+    run([sys.executable, "-m", "pipeline.train", "-m", "model.D=8,16", "train.fold=Trajectory1",
+         "hydra.sweep.dir=outputs/multirun/test"], project)
+    jobs = sorted((project / "outputs" / "multirun" / "test").glob("[0-9]"))
+    assert [j.name for j in jobs] == ["0", "1"]
+    for job in jobs:
+        metrics = json.loads((job / "reports" / "metrics.json").read_text())
+        assert list(metrics["folds"]) == ["Trajectory1"]
+    assert {p: p.read_bytes() for p in (project / "reports" / "predictions").glob("*.csv")} == before
+    with sqlite3.connect(project / "mlflow.db") as db:
+        names = [r[0] for r in db.execute("select name from runs where name like 'sweep %'")]
+    assert sorted(names) == sorted(["sweep model.D=8 train.fold=Trajectory1", "sweep model.D=16 train.fold=Trajectory1"])

@@ -8,11 +8,13 @@ Used by the DVC train stage (outs at fixed paths) and by Hydra sweeps (outs in t
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import torch
 
 from stbeamsnet import tracking
 from stbeamsnet.baselines import BASELINES
@@ -102,6 +104,22 @@ def table_metrics(table: pd.DataFrame) -> dict[str, dict]:
     return {m: speed_metrics(v_true, table[[f"{m}_{a}" for a in AXES]].to_numpy()) for m in methods_of(table)}
 
 
+@contextlib.contextmanager
+def one_thread():
+    """Run the block with one torch thread, then restore the count.
+
+    The horizon evaluation forecasts a few outages at a time, 30 steps in a row: on one thread that
+    takes 0.1 s; on two, when the other core is busy, each small call waits for it and the same work
+    took 5 to 8 s (2-CPU VM, tiny profile on three real missions).
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def run_fold(samples: dict, fold: Fold, stats: dict, model: ModelConfig, train: TrainConfig, seed: int,
              train_on: str, outputs: FoldOutputs, track: Tracking | None, progress: bool = True,
              horizon_s: int = 30) -> dict:
@@ -128,12 +146,13 @@ def run_fold(samples: dict, fold: Fold, stats: dict, model: ModelConfig, train: 
     metrics = table_metrics(pd.read_csv(outputs.predictions))
     write_json(outputs.metrics, metrics)
     curves = None
-    if outputs.horizon is not None:
-        long = horizon_table(module, select(samples, samples["mission"] == fold.test), horizon_s)
-        with atomic_file(outputs.horizon) as f:
-            long.to_csv(f, index=False, float_format="%.6f")
-        curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
-    export_torchscript(module, outputs.model_dir / "model.ts", {"fold": fold.name, "fit_missions": list(fold.fit)})
+    with one_thread():
+        if outputs.horizon is not None:
+            long = horizon_table(module, select(samples, samples["mission"] == fold.test), horizon_s)
+            with atomic_file(outputs.horizon) as f:
+                long.to_csv(f, index=False, float_format="%.6f")
+            curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
+        export_torchscript(module, outputs.model_dir / "model.ts", {"fold": fold.name, "fit_missions": list(fold.fit)})
     if track is not None:
         from stbeamsnet.plots import forecast_figure
 
