@@ -6,6 +6,8 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 HOST ?= 127.0.0.1
 PORT ?= 5000
+# DVC stages call `python` and `dvc`: the environment's, whether or not it is activated.
+export PATH := $(CURDIR)/$(BIN):$(PATH)
 
 .PHONY: setup repro test ui bench clean-env
 
