@@ -168,6 +168,7 @@ stages:
       - seed
       - profile_name
       - data.raw_dir
+      - paths.simulated
       - model
       - train.lr
     outs:                 # cache: false, so the report is committed to git and readable on the forge

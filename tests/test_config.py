@@ -47,3 +47,19 @@ def test_to_dataclass_converts_and_rejects():
 def test_dataset_section_of_conf_is_a_valid_dataclass():
     cfg = compose()
     assert to_dataclass(DatasetConfig, cfg.dataset, "dataset").noise.std_mps == 0.042
+
+
+def test_mlflow_ui_binds_to_the_loopback_unless_told_otherwise():
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+
+    def ui_line(*args):
+        out = subprocess.run(["make", "-n", "ui", *args], cwd=root, capture_output=True,
+                             text=True, check=True).stdout
+        return next(line for line in out.replace("\\\n", " ").splitlines() if "mlflow ui" in line)
+
+    assert "--host 127.0.0.1 --port 5000" in ui_line()
+    assert "--host 0.0.0.0 --port 8080" in ui_line("HOST=0.0.0.0", "PORT=8080")
+    assert "sqlite:///" in ui_line()

@@ -51,8 +51,8 @@ def dvc(project: Path, *args: str) -> str:
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     project = make_project(tmp_path_factory.mktemp("tiny"), ["profile=tiny"])
-    log = dvc(project, "repro")
-    return project, log
+    done = run([sys.executable, "-m", "dvc", "repro"], project)
+    return project, done.stdout + done.stderr
 
 
 def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
@@ -62,6 +62,7 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     for stage in ["simulate", "ingest", "dataset", "split", *[f"train@{f}" for f in folds], "evaluate", "tune",
                   "report"]:
         assert f"Running stage '{stage}'" in log
+    assert "GPU available" in log and "litlogger" not in log   # Lightning's own lines, less its advert
     metrics = json.loads((project / "reports/metrics.json").read_text())
     assert sorted(metrics["folds"]) == sorted(folds)
     methods = {"st_beamsnet", *BASELINES, "oracle"}
@@ -71,6 +72,7 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     assert set(horizon["methods"]) == methods and sorted(horizon["folds"]) == sorted(folds)
     report = (project / "reports/report.md").read_text()
     assert "## Noise floor" in report and "## Longer outages" in report and "## What the error costs" in report
+    assert report.startswith("# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, simulated missions)\n")
     for fold in folds:
         table = pd.read_csv(project / "reports/predictions" / f"{fold}.csv")
         assert list(table.columns[:5]) == ["mission", "t_s", "vx_true", "vy_true", "vz_true"]
@@ -121,14 +123,19 @@ REAL = ROOT.parent / "shared" / "data" / "snapir-akit"
 
 
 @pytest.mark.skipif(not REAL.is_dir(), reason="the real Snapir logs (../shared/data/snapir-akit) are not here")
-def test_real_logs_run_end_to_end_through_the_documented_override(tmp_path):
+def test_real_logs_run_end_to_end_through_the_documented_dvc_exp_run(tmp_path):
     raw = tmp_path / "real"
     raw.mkdir()
     for k in (1, 2, 3):  # links, not copies: the real logs stay where they are
         (raw / f"Trajectory{k}").symlink_to(REAL / f"Trajectory{k}")
-    project = make_project(tmp_path / "project", ["profile=tiny", f"data.raw_dir={raw}"])
-    log = dvc(project, "repro")
-    assert "Running stage 'ingest'" in log
+    before = {p: p.stat().st_mtime_ns for p in raw.glob("*/*.csv")}
+    project = make_project(tmp_path / "project", [])
+    # README's command; -S recomposes params.yaml from conf/, so the profile is named with it.
+    log = dvc(project, "exp", "run", "-S", "profile=tiny", "-S", f"data.raw_dir={raw}")
+    for stage in ("simulate", "ingest", "train@Trajectory3", "evaluate", "tune", "report"):
+        assert f"Running stage '{stage}'" in log
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    assert params["profile_name"] == "tiny" and params["data"]["raw_dir"] == str(raw)
     summary = json.loads((project / "data/dataset/summary.json").read_text())
     assert [m["mission"] for m in summary["missions"]] == ["Trajectory1", "Trajectory2", "Trajectory3"]
     assert all(m["epochs"] == 399 for m in summary["missions"])
@@ -136,6 +143,13 @@ def test_real_logs_run_end_to_end_through_the_documented_override(tmp_path):
     assert sorted(metrics["folds"]) == ["Trajectory1", "Trajectory2", "Trajectory3"]
     # The clean real DVL is the target: MA's error on it is that of the real README's range and noise.
     assert 0.03 < metrics["overall"]["ma"]["rmse"] < 0.3
+    report = (project / "reports/report.md").read_text()
+    assert report.startswith(f"# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, missions from {raw})\n")
+    assert f"{metrics['overall']['ma']['rmse']:.4f}" in report
+    (name,) = dvc(project, "exp", "list", "--name-only").split()   # DVC recorded the one experiment
+    shown = dvc(project, "exp", "show", "--csv")
+    assert name in shown and str(raw) in shown
+    assert {p: p.stat().st_mtime_ns for p in raw.glob("*/*.csv")} == before   # raw logs untouched
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
@@ -174,3 +188,77 @@ def test_hydra_multirun_sweeps_each_combination_without_touching_dvc_outs(tiny):
     with sqlite3.connect(project / "mlflow.db") as db:
         names = [r[0] for r in db.execute("select name from runs where name like 'sweep %'")]
     assert sorted(names) == sorted(["sweep model.D=8 train.fold=Trajectory1", "sweep model.D=16 train.fold=Trajectory1"])
+
+
+def trial_states(db: Path) -> dict[int, str]:
+    """Return {trial number: state} read from an Optuna SQLite storage, {} while it is not there yet.
+
+    A running trial counts as RUNNING once its parameters are drawn, so a kill then leaves a retry
+    that must reuse them.
+    """
+    if not db.exists():
+        return {}
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1) as con:
+            rows = con.execute("select t.number, t.state, count(p.param_id) from trials t left join trial_params p "
+                               "on p.trial_id = t.trial_id group by t.trial_id").fetchall()
+    except sqlite3.OperationalError:   # the schema is being created
+        return {}
+    return {n: "DRAWING" if state == "RUNNING" and not drawn else state for n, state, drawn in rows}
+
+
+def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp_path):
+    import optuna
+
+    project = make_project(tmp_path, ["profile=tiny", "tune.n_trials=4"])
+    dvc(project, "repro", "train@Trajectory1")
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    proc = subprocess.Popen([sys.executable, "-m", "dvc", "repro", "tune"], cwd=project, env=env,
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    db = project / "reports" / "tuning" / "study.db"
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None:   # kill it inside a trial after the first
+        states = trial_states(db)
+        if "COMPLETE" in states.values() and "RUNNING" in states.values():
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "the tune stage ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=60)
+    url = f"sqlite:///{db}"
+    (name,) = optuna.get_all_study_names(url)
+    before = {t.number: t for t in optuna.load_study(study_name=name, storage=url).get_trials()}
+    killed = [n for n, t in before.items() if t.state == optuna.trial.TrialState.RUNNING]
+    assert len(killed) == 1 and not (project / "reports" / "tuning" / "summary.json").exists()
+    assert "tune" in dvc(project, "status")
+
+    log = dvc(project, "repro")
+    assert "Running stage 'tune'" in log and "Running stage 'report'" in log
+    trials = optuna.load_study(study_name=name, storage=url).get_trials()
+    states = [t.state for t in trials]
+    assert states.count(optuna.trial.TrialState.FAIL) == 1 and trials[killed[0]].state.name == "FAIL"
+    assert sum(s.is_finished() for s in states) - 1 == 4          # n_trials finished, beside the killed one
+    retry = [t for t in trials if t.system_attrs.get("failed_trial") == killed[0]]
+    assert before[killed[0]].params and len(retry) == 1 and retry[0].params == before[killed[0]].params
+    for n, t in before.items():             # finished work is never lost nor redone
+        if t.state.is_finished():
+            assert trials[n].state == t.state and trials[n].value == t.value
+    summary = json.loads((project / "reports" / "tuning" / "summary.json").read_text())
+    assert summary["trials"]["complete"] + summary["trials"]["pruned"] == 4
+    assert "Data and pipelines are up to date" in dvc(project, "status")
+
+
+@pytest.mark.parametrize("override, message", [
+    ("tune.storage=postgresql://me:secret@127.0.0.1:9/x", "tune.storage: cannot open postgresql://***@127.0.0.1:9/x"),
+    ("mlflow.tracking_uri=http://127.0.0.1:9", "mlflow.tracking_uri: http://127.0.0.1:9 is unreachable"),
+    ("tune.fold=Trajectory7", "tune.fold: Trajectory7 is not a fold"),
+])
+def test_bad_tune_settings_fail_before_any_trial_and_touch_nothing(tiny, override, message):
+    project, _ = tiny
+    tuning_dir = project / "reports" / "tuning"
+    before = {p: p.read_bytes() for p in tuning_dir.iterdir()}
+    done = run([sys.executable, "-m", "pipeline.tune", "--config-dir", ".", "--config-name", "params", override,
+                "hydra.run.dir=outputs/bad"], project, check=False)
+    assert done.returncode != 0 and "Traceback" not in done.stderr
+    assert message in done.stderr + done.stdout
+    assert {p: p.read_bytes() for p in tuning_dir.iterdir()} == before

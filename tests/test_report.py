@@ -297,3 +297,28 @@ def test_stage_logs_the_report_to_the_parent_run(tmp_path):
     folder = Path(artifacts.removeprefix("file://"))
     assert (folder / "report/report.html").exists() and (folder / "report/figures/error_density.png").exists()
     assert sorted(p.name for p in (folder / "report/figures/traces").iterdir()) == [f"{f}.png" for f in FOLDS]
+
+
+def test_a_figure_interrupted_while_written_leaves_the_old_file_and_no_partial_one(tmp_path):
+    import contextlib
+
+    import matplotlib.pyplot as plt
+
+    from stbeamsnet.plots import save
+
+    def killed_midway(target, **kwargs):   # half a PNG written, then the process is interrupted
+        opened = open(target, "wb") if isinstance(target, (str, Path)) else contextlib.nullcontext(target)
+        with opened as f:
+            f.write(b"\x89PNG half")
+            raise KeyboardInterrupt
+
+    path = tmp_path / "figure.png"
+    path.write_bytes(b"the previous figure")
+    fig, ax = plt.subplots()
+    fig.savefig = killed_midway
+    with pytest.raises(KeyboardInterrupt):
+        save(fig, path)
+    assert path.read_bytes() == b"the previous figure" and list(tmp_path.iterdir()) == [path]
+    fig, ax = plt.subplots()
+    ax.plot([0, 1])
+    assert save(fig, path).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from stbeamsnet.model import ModelConfig
@@ -71,3 +72,25 @@ def test_residual_target_starts_from_the_moving_average():
     out = forecast(module, VAL["imu"], VAL["dvl_past"])
     expected = VAL["dvl_past"].astype(np.float64).mean(axis=1) + np.array(module.r_mean.tolist())
     np.testing.assert_allclose(out, expected, atol=1e-5)
+
+
+class _RunsCode:
+    """A pickled object whose loading would create `marker`: what a tampered checkpoint could do."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (type(self.marker).touch, (self.marker,))
+
+
+def test_a_checkpoint_that_would_run_code_is_refused_unrun(tmp_path):
+    module = fit(TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=1, batch_size=16, threads=1), seed=0,
+                 ckpt_dir=tmp_path / "ckpt", progress=False)
+    good = torch.load(tmp_path / "ckpt" / "best.ckpt", weights_only=True)
+    marker = tmp_path / "ran"
+    torch.save({**good, "callbacks": _RunsCode(marker)}, tmp_path / "tampered.ckpt")
+    with pytest.raises(Exception, match="Weights only load failed"):
+        load_module(tmp_path / "tampered.ckpt")
+    assert not marker.exists()
+    torch.testing.assert_close(weights(load_module(tmp_path / "ckpt" / "best.ckpt")), weights(module))

@@ -14,6 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from stbeamsnet.io import atomic_file  # noqa: E402
+
 AXES = ("vx", "vy", "vz")
 
 
@@ -43,9 +45,9 @@ def forecast_figure(table: pd.DataFrame, title: str, path: Path, methods: list[s
 
 
 def save(fig, path: Path) -> Path:
-    """Return `path` after writing `fig` to it as a PNG with no version or date in it, and closing it."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, metadata={"Software": None})
+    """Return `path` after writing `fig` to it atomically as a PNG with no version or date in it, and closing it."""
+    with atomic_file(Path(path), "wb") as f:
+        fig.savefig(f, format="png", dpi=110, metadata={"Software": None})
     plt.close(fig)
     return Path(path)
 

@@ -595,9 +595,12 @@ def provenance_section(values: dict | None) -> list[Block]:
 def build(inputs: Inputs, density_figure: Path | None, traces: dict[str, Path],
           horizon_figures: dict[str, Path] | None = None) -> list[Block]:
     """Return the report's blocks, in reading order; `horizon_figures` holds "rmse" and "distance"."""
-    profile = (inputs.params or {}).get("profile_name")
-    title = f"ST-BeamsNet: forecasts during complete DVL outages ({profile} profile)" if profile else \
-        "ST-BeamsNet: forecasts during complete DVL outages"
+    params = inputs.params or {}
+    raw = params.get("data", {}).get("raw_dir")
+    about = [f"{params['profile_name']} profile"] if params.get("profile_name") else []
+    if raw:   # a reader must see at once whether these are the simulated missions or a vehicle's logs
+        about.append("simulated missions" if raw == params.get("paths", {}).get("simulated") else f"missions from {raw}")
+    title = "ST-BeamsNet: forecasts during complete DVL outages" + (f" ({', '.join(about)})" if about else "")
     names = methods(inputs.metrics)
     stats = error_stats(inputs.predictions, names)
     figures = horizon_figures or {}

@@ -660,9 +660,8 @@ def heldout(tuned: dict, fold_metrics_path: Path) -> dict:
 
 def history_figure(study: optuna.Study, path: Path) -> Path:
     """Write the validation loss of every trial and the best so far, by trial number."""
-    import matplotlib
+    from stbeamsnet.plots import save   # first: it selects the Agg backend
 
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 3.4))
@@ -684,10 +683,7 @@ def history_figure(study: optuna.Study, path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save(fig, path)
 
 
 def importances(study: optuna.Study, space: SpaceConfig, base: ModelConfig, imu_len: int, dvl_len: int,
@@ -707,9 +703,8 @@ def importances(study: optuna.Study, space: SpaceConfig, base: ModelConfig, imu_
 
 def importance_figure(values: dict[str, float] | str, n_complete: int, path: Path) -> Path:
     """Write a bar chart of the importances, or the reason there are none."""
-    import matplotlib
+    from stbeamsnet.plots import save   # first: it selects the Agg backend
 
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.2))
@@ -722,10 +717,7 @@ def importance_figure(values: dict[str, float] | str, n_complete: int, path: Pat
         ax.set_xlabel("importance (fANOVA, complete trials)")
     ax.set_title(f"Hyper-parameter importance ({n_complete} complete trials)", fontsize=9)
     fig.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save(fig, path)
 
 
 def write_best_params(path: Path, study: optuna.Study, number: int, value: float, model: ModelConfig,
