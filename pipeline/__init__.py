@@ -1,5 +1,9 @@
 """The pipeline's stages, one module each: `python -m pipeline.<stage>` (dvc.yaml runs them)."""
+import atexit
 import logging
+import os
+import signal
+import sys
 
 
 class _NoAdverts(logging.Filter):
@@ -12,3 +16,26 @@ class _NoAdverts(logging.Filter):
 # Lightning logs through whichever of the two rank-zero loggers it set last.
 for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
     logging.getLogger(name).addFilter(_NoAdverts())
+
+
+# A stage that got SIGINT must never exit 0, or DVC would record its half-done outputs as done.
+# KeyboardInterrupt reaches Lightning (which exits 1) or the top level, unless a library on the way
+# swallows it; the flag makes the exit status say so whatever happened in between.
+_interrupted = False
+
+
+def _on_sigint(signum, frame):
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
+
+
+def _exit_interrupted() -> None:
+    if _interrupted:
+        sys.stdout.flush()   # os._exit skips the interpreter's own flush
+        sys.stderr.flush()
+        os._exit(128 + signal.SIGINT)
+
+
+signal.signal(signal.SIGINT, _on_sigint)
+atexit.register(_exit_interrupted)

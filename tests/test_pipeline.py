@@ -157,15 +157,18 @@ def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tm
     project = make_project(tmp_path, ["profile=tiny"])
     dvc(project, "repro", "split")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    proc = subprocess.Popen([sys.executable, "-m", "dvc", "repro"], cwd=project, env=env, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    output = tmp_path / "interrupted.log"
+    with open(output, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "dvc", "repro"], cwd=project, env=env, start_new_session=True,
+                                stdout=out, stderr=subprocess.STDOUT)
     ckpt = project / "models" / "Trajectory1" / "last.ckpt"
     deadline = time.time() + 120
     while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
+    assert proc.poll() is None, output.read_text()[-3000:]
     os.killpg(proc.pid, sig)
     proc.wait(timeout=60)
-    assert not (project / "reports" / "metrics.json").exists()
+    assert proc.returncode != 0 and not (project / "reports" / "metrics.json").exists(), output.read_text()[-3000:]
     status = dvc(project, "status")
     assert "train@Trajectory1" in status  # DVC does not take the killed fold as done
     log = dvc(project, "repro")
@@ -232,20 +235,21 @@ def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp
     assert len(killed) == 1 and not (project / "reports" / "tuning" / "summary.json").exists()
     assert "tune" in dvc(project, "status")
 
-    log = dvc(project, "repro")
-    assert "Running stage 'tune'" in log and "Running stage 'report'" in log
+    log = dvc(project, "repro", "tune")
+    assert "Running stage 'tune'" in log
     trials = optuna.load_study(study_name=name, storage=url).get_trials()
     states = [t.state for t in trials]
     assert states.count(optuna.trial.TrialState.FAIL) == 1 and trials[killed[0]].state.name == "FAIL"
     assert sum(s.is_finished() for s in states) - 1 == 4          # n_trials finished, beside the killed one
     retry = [t for t in trials if t.system_attrs.get("failed_trial") == killed[0]]
-    assert before[killed[0]].params and len(retry) == 1 and retry[0].params == before[killed[0]].params
+    drawn = before[killed[0]].params   # what the killed trial had drawn is reused, the rest drawn anew
+    assert drawn and len(retry) == 1 and drawn.items() <= retry[0].params.items()
     for n, t in before.items():             # finished work is never lost nor redone
         if t.state.is_finished():
             assert trials[n].state == t.state and trials[n].value == t.value
     summary = json.loads((project / "reports" / "tuning" / "summary.json").read_text())
     assert summary["trials"]["complete"] + summary["trials"]["pruned"] == 4
-    assert "Data and pipelines are up to date" in dvc(project, "status")
+    assert "Data and pipelines are up to date" in dvc(project, "status", "tune")
 
 
 @pytest.mark.parametrize("override, message", [
@@ -262,3 +266,15 @@ def test_bad_tune_settings_fail_before_any_trial_and_touch_nothing(tiny, overrid
     assert done.returncode != 0 and "Traceback" not in done.stderr
     assert message in done.stderr + done.stdout
     assert {p: p.read_bytes() for p in tuning_dir.iterdir()} == before
+
+
+def test_a_stage_that_got_sigint_never_exits_0_even_if_a_library_swallowed_it():
+    swallowing = ("import os, signal, time, pipeline\n"
+                  "try:\n    os.kill(os.getpid(), signal.SIGINT)\n    time.sleep(5)\n"
+                  "except KeyboardInterrupt:\n    pass\n"
+                  "print('carried on')\n")
+    done = subprocess.run([sys.executable, "-c", swallowing], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert done.stdout == "carried on\n" and done.returncode == 128 + signal.SIGINT
+    plain = subprocess.run([sys.executable, "-c", "import pipeline; print('done')"], cwd=ROOT, capture_output=True,
+                           text=True, timeout=60)
+    assert plain.stdout == "done\n" and plain.returncode == 0

@@ -94,3 +94,11 @@ def test_a_checkpoint_that_would_run_code_is_refused_unrun(tmp_path):
         load_module(tmp_path / "tampered.ckpt")
     assert not marker.exists()
     torch.testing.assert_close(weights(load_module(tmp_path / "ckpt" / "best.ckpt")), weights(module))
+
+
+def test_training_uses_fused_adam_at_the_configured_rate():
+    cfg = TrainConfig(max_epochs=1, batch_size=16, lr=3e-3, threads=1)
+    module = fit(TRAIN, VAL, STATS, TINY, cfg, seed=0, progress=False)
+    (adam,) = module.trainer.optimizers
+    assert isinstance(adam, torch.optim.Adam) and adam.defaults["fused"] is True
+    assert adam.param_groups[0]["lr"] == 3e-3

@@ -29,6 +29,11 @@ warnings.filterwarnings("ignore", message=r".*smaller than the logging interval.
 warnings.filterwarnings("ignore", message=r".*LeafSpec.*")
 
 
+# Fused: one kernel updates every parameter, the same Adam rule as the per-tensor loop but not the same
+# last bits; benchmarks/speed.py measures the step faster with it. Part of every run's fingerprint.
+OPTIMIZER = {"name": "Adam", "fused": True}
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     fold: str = "all"        # a test mission, or all
@@ -90,7 +95,7 @@ class ForecastModule(L.LightningModule):
         self.log("val_loss", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(batch[0]))
 
     def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.hparams.lr)
+        return torch.optim.Adam(self.parameters(), lr=self.hparams.lr, fused=OPTIMIZER["fused"])
 
 
 def _tensors(samples: dict[str, np.ndarray]) -> TensorDataset:
@@ -166,8 +171,8 @@ def fit(train: dict[str, np.ndarray], val: dict[str, np.ndarray], stats: dict, m
 
 def fingerprint(train: dict, val: dict, model: ModelConfig, cfg: TrainConfig, seed: int) -> str:
     """Return a hash of everything that determines a training run (not threads, resume or fold)."""
-    h = hashlib.sha256(json.dumps([asdict(model), asdict(replace(cfg, threads=0, resume=False, fold="")), seed],
-                                  sort_keys=True).encode())
+    h = hashlib.sha256(json.dumps([asdict(model), asdict(replace(cfg, threads=0, resume=False, fold="")), seed,
+                                   OPTIMIZER], sort_keys=True).encode())
     for samples in (train, val):
         for key in ("imu", "dvl_past", "target"):
             h.update(np.ascontiguousarray(samples[key]).tobytes())

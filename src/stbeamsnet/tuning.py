@@ -40,7 +40,7 @@ from stbeamsnet.experiment import MODEL, method_forecasts, predictions_table, ta
 from stbeamsnet.io import atomic_file, read_json, write_json
 from stbeamsnet.model import ModelConfig, check_config
 from stbeamsnet.splits import Fold
-from stbeamsnet.training import TrainConfig, fit
+from stbeamsnet.training import OPTIMIZER, TrainConfig, fit
 
 KEYS = ("alpha", "beta", "D", "h", "ffe", "b", "k", "lr")   # the order in which a trial draws them
 RANGES = ("alpha", "beta", "b", "k", "lr")                  # [low, high]; the others list choices
@@ -290,7 +290,8 @@ def study_name(tune: TuneConfig, objective: Objective) -> str:
     fixed = {k: v for k, v in asdict(objective.model).items() if getattr(tune.space, k, None) is None}
     decides = {"fold": tune.fold, "space": asdict(tune.space), "max_epochs": tune.max_epochs,
                "prune": [tune.prune_startup_trials, tune.prune_warmup_epochs], "model": fixed,
-               "train": [None if tune.space.lr else t.lr, t.batch_size, t.patience, t.target], "seed": objective.seed,
+               "train": [None if tune.space.lr else t.lr, t.batch_size, t.patience, t.target, OPTIMIZER],
+               "seed": objective.seed,
                "data": [_fingerprint(objective.train), _fingerprint(objective.val)], "stats": objective.stats}
     key = hashlib.sha256(json.dumps(decides, sort_keys=True).encode()).hexdigest()[:10]
     return f"{tune.study_name}-{tune.fold}-{key}"
