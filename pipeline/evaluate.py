@@ -5,7 +5,7 @@ from pathlib import Path
 import hydra
 
 from stbeamsnet import tracking
-from stbeamsnet.config import plain
+from stbeamsnet.config import plain, simulated_missions
 from stbeamsnet.experiment import evaluate, evaluate_horizon, log_curves
 from stbeamsnet.io import one_line_errors
 
@@ -15,10 +15,9 @@ from stbeamsnet.io import one_line_errors
 def main(cfg) -> None:
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
     metrics = evaluate(Path(cfg.paths.predictions), list(cfg.split.test_missions), Path(cfg.paths.metrics))
-    # The GT attitude is exact only on the simulated missions: there the position error is meaningful.
-    simulated = Path(cfg.data.raw_dir).resolve() == Path(cfg.paths.simulated).resolve()
-    horizon = evaluate_horizon(Path(cfg.paths.horizon), list(cfg.split.test_missions),
-                               Path(cfg.paths.horizon_metrics), nav_frame=simulated)
+    # The navigation-frame position error is meaningful only where the GT attitude is exact.
+    horizon = evaluate_horizon(Path(cfg.paths.horizon), list(cfg.split.test_missions), Path(cfg.paths.horizon_metrics),
+                               nav_frame=simulated_missions(cfg.data.raw_dir, cfg.paths.simulated))
     mlflow_client = tracking.client(cfg.mlflow.tracking_uri)
     exp_id = tracking.experiment_id(mlflow_client, cfg.mlflow.experiment)
     parent = tracking.parent_run(mlflow_client, exp_id, plain(cfg), None, f"pipeline ({cfg.profile_name})")

@@ -11,7 +11,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 
 from stbeamsnet import tracking
-from stbeamsnet.config import plain, to_dataclass
+from stbeamsnet.config import plain, simulated_missions, to_dataclass
 from stbeamsnet.experiment import FoldOutputs, Tracking, evaluate, evaluate_horizon, read_stats, run_fold
 from stbeamsnet.horizon import HorizonConfig, check_horizon
 from stbeamsnet.io import one_line_errors
@@ -52,8 +52,8 @@ def main(cfg) -> None:
         print(f"train {name}: " + ", ".join(f"{m} rmse {v['rmse']:.4f}" for m, v in metrics.items()))
     if sweep:
         evaluate(root / cfg.paths.predictions, names, root / cfg.paths.metrics)
-        simulated = Path(cfg.data.raw_dir).resolve() == Path(cfg.paths.simulated).resolve()
-        evaluate_horizon(root / cfg.paths.horizon, names, root / cfg.paths.horizon_metrics, nav_frame=simulated)
+        evaluate_horizon(root / cfg.paths.horizon, names, root / cfg.paths.horizon_metrics,
+                         nav_frame=simulated_missions(cfg.data.raw_dir, cfg.paths.simulated))
 
 
 if __name__ == "__main__":

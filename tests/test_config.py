@@ -63,3 +63,12 @@ def test_mlflow_ui_binds_to_the_loopback_unless_told_otherwise():
     assert "--host 127.0.0.1 --port 5000" in ui_line()
     assert "--host 0.0.0.0 --port 8080" in ui_line("HOST=0.0.0.0", "PORT=8080")
     assert "sqlite:///" in ui_line()
+
+
+def test_simulated_missions_compares_folders_not_spellings(tmp_path, monkeypatch):
+    from stbeamsnet.config import simulated_missions
+
+    monkeypatch.chdir(tmp_path)
+    assert simulated_missions("./data/raw", "data/raw") and simulated_missions(tmp_path / "data/raw", "data/raw/")
+    assert not simulated_missions("../shared/data/snapir-akit", "data/raw")
+    assert not simulated_missions(None, "data/raw") and not simulated_missions("data/raw", None)

@@ -60,6 +60,11 @@ def load_params(path: Path | None = None) -> dict:
         return yaml.safe_load(f)
 
 
+def simulated_missions(raw_dir, simulated) -> bool:
+    """Return True when data.raw_dir is the simulator's folder (paths.simulated): only there is the GT attitude exact."""
+    return raw_dir is not None and simulated is not None and Path(raw_dir).resolve() == Path(simulated).resolve()
+
+
 def _check_type(value, hint, key: str):
     """Return `value` converted to `hint` or raise ConfigError naming `key`."""
     origin = typing.get_origin(hint)

@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from stbeamsnet.config import simulated_missions
 from stbeamsnet.io import atomic_dir, atomic_file, read_json, write_json
 from stbeamsnet.metrics import speed_errors
 from stbeamsnet.plots import AXES, curves_figure, density_grid, error_density_figure, kde, speed, trace_figure
@@ -599,7 +600,8 @@ def build(inputs: Inputs, density_figure: Path | None, traces: dict[str, Path],
     raw = params.get("data", {}).get("raw_dir")
     about = [f"{params['profile_name']} profile"] if params.get("profile_name") else []
     if raw:   # a reader must see at once whether these are the simulated missions or a vehicle's logs
-        about.append("simulated missions" if raw == params.get("paths", {}).get("simulated") else f"missions from {raw}")
+        simulated = simulated_missions(raw, params.get("paths", {}).get("simulated"))
+        about.append("simulated missions" if simulated else f"missions from {raw}")
     title = "ST-BeamsNet: forecasts during complete DVL outages" + (f" ({', '.join(about)})" if about else "")
     names = methods(inputs.metrics)
     stats = error_stats(inputs.predictions, names)
