@@ -9,7 +9,7 @@ PORT ?= 5000
 # DVC stages call `python` and `dvc`: the environment's, whether or not it is activated.
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup repro test ui bench clean-env
+.PHONY: setup repro test lint ui bench clean-env
 
 setup: $(STAMP)
 
@@ -26,6 +26,11 @@ repro: setup
 
 test: setup
 	$(BIN)/python -m pytest -q
+
+# ruff's lint and format check, configured in pyproject.toml.
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 ui: setup
 	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db \

@@ -1,4 +1,6 @@
 # Every stage runs on params.yaml (the composition of conf/); `dvc exp run -S key=value` recomposes it.
+# A stage depends on the whole src/ subpackages it runs; tests/test_architecture.py checks that its deps
+# cover every module its entry point imports and every file it reads.
 vars:
   - CFG: --config-dir . --config-name params
 
@@ -7,8 +9,13 @@ stages:
     cmd: python -m pipeline.simulate ${CFG}
     deps:
       - pipeline/simulate.py
-      - src/stbeamsnet/simulate.py
-      - src/stbeamsnet/rawlog.py
+      - src/stbeamsnet/data
+      - src/stbeamsnet/frames.py
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
     params:
       - seed
       - simulate
@@ -20,7 +27,12 @@ stages:
     deps:
       - ${data.raw_dir}
       - pipeline/ingest.py
-      - src/stbeamsnet/rawlog.py
+      - src/stbeamsnet/data
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
     params:
       - ingest
     outs:
@@ -31,8 +43,12 @@ stages:
     deps:
       - ${paths.ingested}
       - pipeline/dataset.py
-      - src/stbeamsnet/windows.py
-      - src/stbeamsnet/beams.py
+      - src/stbeamsnet/data
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
     params:
       - seed
       - dataset
@@ -46,7 +62,12 @@ stages:
     deps:
       - ${paths.dataset}
       - pipeline/split.py
-      - src/stbeamsnet/splits.py
+      - src/stbeamsnet/data
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
     params:
       - split
       - dataset.train_on
@@ -61,13 +82,18 @@ stages:
         - ${paths.dataset}
         - ${paths.split}
         - pipeline/train.py
-        - src/stbeamsnet/experiment.py
-        - src/stbeamsnet/horizon.py
-        - src/stbeamsnet/export.py
-        - src/stbeamsnet/training.py
-        - src/stbeamsnet/model.py
-        - src/stbeamsnet/blocks.py
-        - src/stbeamsnet/baselines.py
+        - src/stbeamsnet/data
+        - src/stbeamsnet/model
+        - src/stbeamsnet/evaluation
+        - src/stbeamsnet/frames.py
+        - src/stbeamsnet/names.py
+        - src/stbeamsnet/plots.py
+        - src/stbeamsnet/tracking.py
+        - src/stbeamsnet/__init__.py
+        - src/stbeamsnet/config.py
+        - src/stbeamsnet/errors.py
+        - src/stbeamsnet/io.py
+        - pipeline/__init__.py
       params:
         - seed
         - model
@@ -92,9 +118,17 @@ stages:
       - ${paths.predictions}
       - ${paths.horizon}
       - pipeline/evaluate.py
-      - src/stbeamsnet/experiment.py
-      - src/stbeamsnet/horizon.py
-      - src/stbeamsnet/metrics.py
+      - src/stbeamsnet/data
+      - src/stbeamsnet/model
+      - src/stbeamsnet/evaluation
+      - src/stbeamsnet/frames.py
+      - src/stbeamsnet/names.py
+      - src/stbeamsnet/tracking.py
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
     params:
       - split.test_missions
       - data.raw_dir          # simulated missions (raw_dir = paths.simulated) add the navigation-frame error
@@ -113,12 +147,19 @@ stages:
       - ${paths.split}
       - ${paths.fold_metrics}/${tune.fold}.json
       - pipeline/tune.py
-      - src/stbeamsnet/tuning.py
-      - src/stbeamsnet/experiment.py
-      - src/stbeamsnet/training.py
-      - src/stbeamsnet/model.py
-      - src/stbeamsnet/blocks.py
-      - src/stbeamsnet/baselines.py
+      - src/stbeamsnet/tuning
+      - src/stbeamsnet/data
+      - src/stbeamsnet/model
+      - src/stbeamsnet/evaluation
+      - src/stbeamsnet/frames.py
+      - src/stbeamsnet/names.py
+      - src/stbeamsnet/plots.py
+      - src/stbeamsnet/tracking.py
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
     params:
       - seed
       - tune
@@ -160,10 +201,21 @@ stages:
       - ${paths.tuning}/trials.csv
       - ${paths.figures}/tuning_importance.png
       - ${paths.figures}/tuning_history.png
+      - ${calibrate.out_json}               # python -m pipeline.calibrate writes it (committed): simulated vs real statistics
       - pipeline/report.py
-      - src/stbeamsnet/report.py
+      - src/stbeamsnet/reporting
+      - src/stbeamsnet/evaluation
+      - src/stbeamsnet/data
+      - src/stbeamsnet/model
+      - src/stbeamsnet/frames.py
+      - src/stbeamsnet/names.py
       - src/stbeamsnet/plots.py
-      - src/stbeamsnet/metrics.py
+      - src/stbeamsnet/tracking.py
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
     params:
       - seed
       - profile_name

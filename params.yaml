@@ -16,9 +16,6 @@ paths:
   horizon_metrics: reports/horizon.json
   tuning: reports/tuning
   figures: reports/figures
-simulate:
-  n_missions: 9
-  duration_s: 400.0
 calibrate:
   real_dir: ../shared/data/snapir-akit
   sim_dir: null
@@ -28,6 +25,17 @@ ingest:
   window: 100
   max_imu_gap_s: 0.05
   min_epochs: 10
+  window_tolerance: 0.2
+  time_tol_s: 1.0e-06
+  acc_norm_range_mps2:
+  - 8.8
+  - 10.8
+  gyro_max_radps: 5.0
+  speed_max_mps: 10.0
+  gyro_yaw_ratio_range:
+  - 0.25
+  - 4.0
+  min_yaw_rate_radps: 0.005
 dataset:
   n_past: 3
   train_on: all
@@ -113,3 +121,101 @@ tune:
     lr:
     - 0.0003
     - 0.003
+simulate:
+  n_missions: 9
+  duration_s: 400.0
+  imu_rate_hz: 100.0
+  dvl_rate_hz: 1.0
+  dt_s: 0.05
+  leg_s:
+  - 15.0
+  - 100.0
+  speed_levels_mps:
+  - 1.5
+  - 2.0
+  - 2.3
+  - 2.6
+  p_speed_change:
+  - 0.15
+  - 0.75
+  p_turn:
+  - 0.3
+  - 1.0
+  turn_deg:
+  - 30.0
+  - 200.0
+  arc_rate_rps: 0.03
+  p_depth_change:
+  - 0.0
+  - 0.4
+  depth_change_m:
+  - 2.0
+  - 15.0
+  depth_m:
+  - 4.0
+  - 35.0
+  yaw_rate_max_rps:
+  - 0.2
+  - 0.33
+  heading_tau_s: 4.0
+  yaw_rate_tau_s: 0.5
+  speed_tau_s: 5.0
+  accel_max_mps2: 0.15
+  turn_speed_loss_s: 2.0
+  pitch_max_deg:
+  - 10.0
+  - 20.0
+  depth_band_m: 3.0
+  pitch_wn_rps: 1.0
+  pitch_zeta: 0.8
+  roll_trim_deg:
+  - -2.0
+  - 0.5
+  roll_per_yaw_rate_s: 0.22
+  roll_per_yaw_accel_s2: -0.3
+  roll_wn_rps: 2.5
+  roll_zeta: 0.15
+  sway_per_yaw_rate_m: 3.4
+  heave_per_pitch_rate_m: 2.4
+  wave_period_s:
+  - 6.0
+  - 40.0
+  yaw_wave_rps: 0.004
+  pitch_wave_deg: 0.3
+  roll_wave_deg: 1.0
+  roll_period_s:
+  - 30.0
+  - 200.0
+  heave_wave_mps: 0.025
+  heave_period_s:
+  - 4.0
+  - 8.0
+  current_mps:
+  - 0.1
+  - 0.4
+  current_drift_mps: 0.03
+  current_period_s:
+  - 300.0
+  - 1500.0
+  lat0_rad: 0.60898
+  lon0_rad: 0.57334
+  start_offset_m: 500.0
+  earth_rotation: true
+  acc_bias_mps2: 0.0005
+  gyro_bias_rps: 5.0e-08
+  acc_scale_factor: 0.0001
+  gyro_scale_factor: 1.0e-05
+  acc_noise_mps2:
+  - 0.015
+  - 0.022
+  - 0.018
+  gyro_noise_rps:
+  - 0.0006
+  - 0.00033
+  - 0.00026
+  noise_speed_mps: 2.0
+  imu_decimals: 4
+  dvl_noise_mps:
+  - 0.005
+  - 0.007
+  - 0.007

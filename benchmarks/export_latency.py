@@ -7,6 +7,7 @@ times forecasts of one raw IMU window and n past DVL vectors, the inputs of one 
 Without a file it exports an untrained Table 1 model of the real shapes first (untrained weights
 take the same time). The median is the figure to quote: this machine's VMs stall now and then.
 """
+
 import argparse
 import json
 import os
@@ -23,12 +24,18 @@ def untrained_export(folder: Path) -> Path:
     """Return the path of an exported untrained Table 1 model (IMU (100, 6), DVL (3, 3))."""
     from dataclasses import asdict
 
-    from stbeamsnet.export import export_torchscript
-    from stbeamsnet.model import ModelConfig
-    from stbeamsnet.training import ForecastModule
+    from stbeamsnet.model.export import export_torchscript
+    from stbeamsnet.model.network import ModelConfig
+    from stbeamsnet.model.training import ForecastModule
 
-    stats = {"imu_mean": [0.0] * 6, "imu_std": [1.0] * 6, "v_mean": [0.0] * 3, "v_std": [1.0] * 3,
-             "r_mean": [0.0] * 3, "r_std": [1.0] * 3}
+    stats = {
+        "imu_mean": [0.0] * 6,
+        "imu_std": [1.0] * 6,
+        "v_mean": [0.0] * 3,
+        "v_std": [1.0] * 3,
+        "r_mean": [0.0] * 3,
+        "r_std": [1.0] * 3,
+    }
     module = ForecastModule(asdict(ModelConfig()), stats, imu_len=100, dvl_len=3)
     return export_torchscript(module, folder / "model.ts", {"fold": "untrained"})
 
@@ -65,14 +72,26 @@ def main() -> None:
     with torch.inference_mode():
         times = time_calls(lambda: model(imu, dvl), args.calls, args.warmup)
     ms = sorted(t * 1e3 for t in times)
-    print(json.dumps({
-        "model": str(args.model or "untrained Table 1 export"), "config": meta.get("model"),
-        "inputs": {"imu": [1, L, channels], "dvl": [1, n, 3]}, "threads": torch.get_num_threads(),
-        "calls": len(ms), "median_ms": statistics.median(ms), "p90_ms": ms[int(0.9 * (len(ms) - 1))],
-        "p99_ms": ms[int(0.99 * (len(ms) - 1))], "min_ms": ms[0], "forecasts_per_s": 1e3 / statistics.median(ms),
-        "torch": torch.__version__, "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
-        "load_avg_1min": os.getloadavg()[0],
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "model": str(args.model or "untrained Table 1 export"),
+                "config": meta.get("model"),
+                "inputs": {"imu": [1, L, channels], "dvl": [1, n, 3]},
+                "threads": torch.get_num_threads(),
+                "calls": len(ms),
+                "median_ms": statistics.median(ms),
+                "p90_ms": ms[int(0.9 * (len(ms) - 1))],
+                "p99_ms": ms[int(0.99 * (len(ms) - 1))],
+                "min_ms": ms[0],
+                "forecasts_per_s": 1e3 / statistics.median(ms),
+                "torch": torch.__version__,
+                "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
+                "load_avg_1min": os.getloadavg()[0],
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import torch.nn.functional as F
 from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.flop_counter import FlopCounterMode
 
-from stbeamsnet.model import ModelConfig, STBeamsNet, count_parameters
+from stbeamsnet.model.network import ModelConfig, STBeamsNet, count_parameters
 
 IMU_LEN, IMU_CH, DVL_LEN, DVL_CH = 100, 6, 3, 3
 
@@ -74,7 +74,7 @@ def train_rates(model, imu, dvl, y, seconds: float, windows: int = 10) -> dict[s
     rates = {name: [] for name in opts}
     for _ in range(windows):
         for name, opt in opts.items():
-            times = time_calls(lambda: step(opt), seconds / windows / 2, warmup=2)
+            times = time_calls(lambda opt=opt: step(opt), seconds / windows / 2, warmup=2)
             rates[name].append(imu.shape[0] * len(times) / sum(times))
     return rates
 
@@ -84,7 +84,7 @@ def matmul_flops(seconds: float) -> dict[int, float]:
     rates = {}
     for n in (1024, 1536, 2048):
         a, b = torch.randn(n, n), torch.randn(n, n)
-        rates[n] = 2 * n**3 / statistics.median(time_calls(lambda: a @ b, seconds / 3, warmup=2))
+        rates[n] = 2 * n**3 / statistics.median(time_calls(lambda a=a, b=b: a @ b, seconds / 3, warmup=2))
     return rates
 
 
@@ -114,7 +114,8 @@ def main():
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--seconds", type=float, default=10.0, help="length of each measurement")
     p.add_argument(
-        "--compile", action="store_true",
+        "--compile",
+        action="store_true",
         help="also time the forecast of torch.compile(freezing, C++ wrapper); about 20 s to compile",
     )
     args = p.parse_args()
@@ -144,25 +145,30 @@ def main():
         compiled = compiled_latency(model, imu1, dvl1, args.seconds / 2)
     torch.set_num_threads(args.threads)
 
-    print(json.dumps({
-        "machine": f"{platform.machine()}, {torch.get_num_threads()} threads",
-        "torch": torch.__version__,
-        "batch_size": B,
-        "parameters": count_parameters(model),
-        "train_samples_per_s": round(rate, 1),
-        "train_samples_per_s_best_window": round(max(rates["fused"]), 1),
-        "train_samples_per_s_plain_adam": round(statistics.median(rates["plain"]), 1),
-        "flops_per_sample_forward": fwd // B,
-        "flops_per_sample_train_step": fwd_bwd // B,
-        "achieved_gflops": round(achieved / 1e9, 1),
-        "matmul_gflops": {str(n): round(r / 1e9, 1) for n, r in mm.items()},
-        "achieved_over_matmul_peak": round(achieved / mm_peak, 3),
-        "forecast_latency_ms_1thread_median": round(1e3 * statistics.median(lat), 3),
-        "forecast_latency_ms_1thread_p90": round(1e3 * sorted(lat)[int(0.9 * len(lat))], 3),
-        **compiled,
-        "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-        "loadavg_1min_at_start": round(load_at_start, 2),
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "machine": f"{platform.machine()}, {torch.get_num_threads()} threads",
+                "torch": torch.__version__,
+                "batch_size": B,
+                "parameters": count_parameters(model),
+                "train_samples_per_s": round(rate, 1),
+                "train_samples_per_s_best_window": round(max(rates["fused"]), 1),
+                "train_samples_per_s_plain_adam": round(statistics.median(rates["plain"]), 1),
+                "flops_per_sample_forward": fwd // B,
+                "flops_per_sample_train_step": fwd_bwd // B,
+                "achieved_gflops": round(achieved / 1e9, 1),
+                "matmul_gflops": {str(n): round(r / 1e9, 1) for n, r in mm.items()},
+                "achieved_over_matmul_peak": round(achieved / mm_peak, 3),
+                "forecast_latency_ms_1thread_median": round(1e3 * statistics.median(lat), 3),
+                "forecast_latency_ms_1thread_p90": round(1e3 * sorted(lat)[int(0.9 * len(lat))], 3),
+                **compiled,
+                "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                "loadavg_1min_at_start": round(load_at_start, 2),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 # The Hydra tree is the one source of truth for parameters. `params.yaml` is its composition
-# (python -m stbeamsnet.config --write, or `dvc exp run -S key=value`); a test keeps them equal.
+# (python -m stbeamsnet.config, or `dvc exp run -S key=value`); a test keeps them equal. Every key of
+# every section is set here (a dataclass refuses a missing one) and a test keeps the dataclass defaults equal.
 defaults:
   - _self_
+  - simulate: snapir      # conf/simulate/snapir.yaml: every simulator parameter
   - profile: default
 
 seed: 42
@@ -24,20 +26,23 @@ paths:
   tuning: reports/tuning
   figures: reports/figures
 
-simulate:                 # any field of stbeamsnet.simulate.SimConfig may be set here (++simulate.key=...)
-  n_missions: 9
-  duration_s: 400.0
-
 calibrate:                # python -m pipeline.calibrate: simulated vs real statistics
   real_dir: ../shared/data/snapir-akit
   sim_dir: null           # null: simulate the current simulate.* into a temporary folder
   out_json: reports/calibration.json
   out_md: reports/calibration.md
 
-ingest:
+ingest:                   # every threshold passes the nine real Snapir logs
   window: 100             # IMU samples per DVL interval (100 Hz IMU, 1 Hz DVL)
-  max_imu_gap_s: 0.05
-  min_epochs: 10
+  max_imu_gap_s: 0.05     # a longer hole in the IMU clock is refused; shorter ones are interpolated
+  min_epochs: 10          # a mission with fewer DVL epochs is refused
+  window_tolerance: 0.2   # raw IMU samples per DVL interval may differ from window by this fraction
+  time_tol_s: 1.0e-6      # round-off allowed when DVL epochs are compared with the IMU and GT spans
+  acc_norm_range_mps2: [8.8, 10.8]    # mean |ACC| is ~g at sea; ~1 means g, ~1000 mg
+  gyro_max_radps: 5.0     # no AUV turns faster; a larger rate means deg/s
+  speed_max_mps: 10.0     # no AUV is faster; a larger DVL or GT speed means cm/s or mm/s
+  gyro_yaw_ratio_range: [0.25, 4.0]   # RMS gyro z over RMS GT yaw rate; deg/s gives ~57
+  min_yaw_rate_radps: 0.005           # below this RMS GT yaw rate the ratio is noise and is not checked
 
 dataset:
   n_past: 3               # n previous measured DVL vectors fed to every method

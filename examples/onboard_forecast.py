@@ -10,6 +10,7 @@ takes that second's IMU window and the n last vectors, its own forecasts once th
 run out. With a samples.npz (the dataset stage's), the outage is the first `--seconds` epochs of a
 mission, and each forecast is printed beside the clean DVL vector.
 """
+
 import argparse
 import json
 
@@ -27,7 +28,7 @@ def load(path: str) -> tuple[torch.jit.ScriptModule, dict]:
 @torch.inference_mode()
 def forecast(model, imu: np.ndarray, dvl_past: np.ndarray) -> np.ndarray:
     """Return the body velocity (3,) [m/s] from an IMU window (L, 6) and the n past DVL vectors (n, 3), oldest first."""
-    imu = torch.as_tensor(imu, dtype=torch.float32)[None]      # (1, L, 6)
+    imu = torch.as_tensor(imu, dtype=torch.float32)[None]  # (1, L, 6)
     dvl = torch.as_tensor(dvl_past, dtype=torch.float32)[None]  # (1, n, 3)
     return model(imu, dvl)[0].numpy().astype(np.float64)
 
@@ -61,7 +62,7 @@ def main() -> None:
     else:
         with np.load(args.samples) as f:
             mission = f["mission"]
-            rows = np.flatnonzero(mission == (args.mission or mission[0]))[:args.seconds]
+            rows = np.flatnonzero(mission == (args.mission or mission[0]))[: args.seconds]
             imu, dvl_past, truth = f["imu"][rows], f["dvl_past"][rows], f["target"][rows]
         forecasts = through_outage(model, imu, dvl_past[0])
     header = f"{'t [s]':>5} {'vx':>8} {'vy':>8} {'vz':>8} {'speed':>7}"

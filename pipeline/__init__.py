@@ -1,4 +1,5 @@
 """The pipeline's stages, one module each: `python -m pipeline.<stage>` (dvc.yaml runs them)."""
+
 import atexit
 import logging
 import os
@@ -32,7 +33,7 @@ def _on_sigint(signum, frame):
 
 def _exit_interrupted() -> None:
     if _interrupted:
-        sys.stdout.flush()   # os._exit skips the interpreter's own flush
+        sys.stdout.flush()  # os._exit skips the interpreter's own flush
         sys.stderr.flush()
         os._exit(128 + signal.SIGINT)
 

@@ -7,17 +7,20 @@
 
 Writes calibrate.out_json and calibrate.out_md and prints the Markdown table.
 """
+
 import tempfile
 from pathlib import Path
 
 import hydra
 from omegaconf import OmegaConf
 
-from stbeamsnet.calibrate import CalibrateConfig, folder_stats, report
 from stbeamsnet.config import to_dataclass
-from stbeamsnet.io import atomic_file, one_line_errors, write_json
-from stbeamsnet.rawlog import IngestConfig
-from stbeamsnet.simulate import SimConfig, write_missions
+from stbeamsnet.data.calibrate import CalibrateConfig, folder_stats, report
+from stbeamsnet.data.ingest import IngestConfig
+from stbeamsnet.data.sensors import write_missions
+from stbeamsnet.data.simulate import SimConfig
+from stbeamsnet.errors import one_line_errors
+from stbeamsnet.io import atomic_file, write_json
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
@@ -39,8 +42,10 @@ def main(cfg) -> None:
     with atomic_file(Path(cal.out_md)) as f:
         f.write(markdown)
     print(markdown, end="")
-    print(f"calibrate: {data['inside']} of {data['n_stats']} statistics inside the real range; "
-          f"wrote {cal.out_json} and {cal.out_md}")
+    print(
+        f"calibrate: {data['inside']} of {data['n_stats']} statistics inside the real range; "
+        f"wrote {cal.out_json} and {cal.out_md}"
+    )
 
 
 if __name__ == "__main__":

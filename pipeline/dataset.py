@@ -1,21 +1,29 @@
 """DVC stage `dataset`: unit-under-test noise per beam, the outage scenario, the sample windows."""
+
 from pathlib import Path
 
 import hydra
 
 from stbeamsnet.config import to_dataclass
-from stbeamsnet.io import one_line_errors
-from stbeamsnet.windows import DatasetConfig, OutageConfig, make_dataset
+from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, make_dataset
+from stbeamsnet.errors import one_line_errors
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
-    summary = make_dataset(Path(cfg.paths.ingested), Path(cfg.paths.dataset),
-                           to_dataclass(DatasetConfig, cfg.dataset, "dataset"),
-                           to_dataclass(OutageConfig, cfg.outage, "outage"), seed=cfg.seed, window=cfg.ingest.window)
-    print(f"dataset: {summary['n_samples']} samples, {summary['n_outage']} outage epochs, "
-          f"{len(summary['missions'])} missions")
+    summary = make_dataset(
+        Path(cfg.paths.ingested),
+        Path(cfg.paths.dataset),
+        to_dataclass(DatasetConfig, cfg.dataset, "dataset"),
+        to_dataclass(OutageConfig, cfg.outage, "outage"),
+        seed=cfg.seed,
+        window=cfg.ingest.window,
+    )
+    print(
+        f"dataset: {summary['n_samples']} samples, {summary['n_outage']} outage epochs, "
+        f"{len(summary['missions'])} missions"
+    )
 
 
 if __name__ == "__main__":

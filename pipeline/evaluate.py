@@ -1,13 +1,14 @@
 """DVC stage `evaluate`: reports/metrics.json from every fold's predictions and reports/horizon.json from
 their long-outage forecasts, logged to the parent run."""
+
 from pathlib import Path
 
 import hydra
 
 from stbeamsnet import tracking
 from stbeamsnet.config import plain, simulated_missions
-from stbeamsnet.experiment import evaluate, evaluate_horizon, log_curves
-from stbeamsnet.io import one_line_errors
+from stbeamsnet.errors import one_line_errors
+from stbeamsnet.evaluation.evaluate import evaluate, evaluate_horizon
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
@@ -16,13 +17,17 @@ def main(cfg) -> None:
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
     metrics = evaluate(Path(cfg.paths.predictions), list(cfg.split.test_missions), Path(cfg.paths.metrics))
     # The navigation-frame position error is meaningful only where the GT attitude is exact.
-    horizon = evaluate_horizon(Path(cfg.paths.horizon), list(cfg.split.test_missions), Path(cfg.paths.horizon_metrics),
-                               nav_frame=simulated_missions(cfg.data.raw_dir, cfg.paths.simulated))
-    mlflow_client = tracking.client(cfg.mlflow.tracking_uri)
-    exp_id = tracking.experiment_id(mlflow_client, cfg.mlflow.experiment)
-    parent = tracking.parent_run(mlflow_client, exp_id, plain(cfg), None, f"pipeline ({cfg.profile_name})")
+    horizon = evaluate_horizon(
+        Path(cfg.paths.horizon),
+        list(cfg.split.test_missions),
+        Path(cfg.paths.horizon_metrics),
+        nav_frame=simulated_missions(cfg.data.raw_dir, cfg.paths.simulated),
+    )
+    mlflow_client, _, parent = tracking.pipeline_parent(
+        cfg.mlflow.tracking_uri, cfg.mlflow.experiment, plain(cfg), f"pipeline ({cfg.profile_name})"
+    )
     tracking.log_metrics(mlflow_client, parent, metrics["overall"], prefix="overall.")
-    log_curves(mlflow_client, parent, horizon, prefix="horizon.")
+    tracking.log_curves(mlflow_client, parent, horizon, prefix="horizon.")
     mlflow_client.log_artifact(parent, cfg.paths.metrics)
     mlflow_client.log_artifact(parent, cfg.paths.horizon_metrics)
     mlflow_client.set_terminated(parent)

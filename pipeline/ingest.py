@@ -1,17 +1,20 @@
 """DVC stage `ingest`: validate the raw missions in `data.raw_dir`, write canonical Parquet tables."""
+
 from pathlib import Path
 
 import hydra
 
 from stbeamsnet.config import to_dataclass
-from stbeamsnet.io import one_line_errors
-from stbeamsnet.rawlog import IngestConfig, ingest
+from stbeamsnet.data.ingest import IngestConfig, ingest
+from stbeamsnet.errors import one_line_errors
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
-    missions = ingest(Path(cfg.data.raw_dir), Path(cfg.paths.ingested), to_dataclass(IngestConfig, cfg.ingest, "ingest"))
+    missions = ingest(
+        Path(cfg.data.raw_dir), Path(cfg.paths.ingested), to_dataclass(IngestConfig, cfg.ingest, "ingest")
+    )
     print(f"ingest: {len(missions)} missions from {cfg.data.raw_dir} to {cfg.paths.ingested}")
 
 

@@ -1,12 +1,15 @@
 """DVC stage `report`: reports/report.md and report.html from the stage outputs, logged to the parent run."""
+
 from pathlib import Path
 
 import hydra
 
 from stbeamsnet import tracking
 from stbeamsnet.config import plain
-from stbeamsnet.io import one_line_errors, read_json
-from stbeamsnet.report import ReportPaths, provenance, read_inputs, write_report
+from stbeamsnet.errors import one_line_errors
+from stbeamsnet.io import read_json
+from stbeamsnet.reporting.inputs import ReportPaths, provenance, read_inputs
+from stbeamsnet.reporting.report import write_report
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
@@ -15,14 +18,21 @@ def main(cfg) -> None:
     params = plain(cfg)
     # The report sits beside metrics.json, its figures in paths.figures (beside the tune stage's).
     paths = ReportPaths.under(Path(cfg.paths.metrics).parent, Path(cfg.paths.figures))
-    inputs = read_inputs(Path(cfg.paths.metrics), Path(cfg.paths.predictions), Path(cfg.paths.dataset),
-                         Path(cfg.paths.tuning), Path(cfg.paths.figures), Path(cfg.calibrate.out_json),
-                         params=params, provenance=provenance(params, tracking.git_commit()),
-                         horizon_path=Path(cfg.paths.horizon_metrics))
+    inputs = read_inputs(
+        Path(cfg.paths.metrics),
+        Path(cfg.paths.predictions),
+        Path(cfg.paths.dataset),
+        Path(cfg.paths.tuning),
+        Path(cfg.paths.figures),
+        Path(cfg.calibrate.out_json),
+        params=params,
+        provenance=provenance(params, tracking.git_commit()),
+        horizon_path=Path(cfg.paths.horizon_metrics),
+    )
     written = write_report(inputs, paths)
-    mlflow_client = tracking.client(cfg.mlflow.tracking_uri)
-    exp_id = tracking.experiment_id(mlflow_client, cfg.mlflow.experiment)
-    parent = tracking.parent_run(mlflow_client, exp_id, params, None, f"pipeline ({cfg.profile_name})")
+    mlflow_client, _, parent = tracking.pipeline_parent(
+        cfg.mlflow.tracking_uri, cfg.mlflow.experiment, params, f"pipeline ({cfg.profile_name})"
+    )
     for path in (paths.markdown, paths.html, paths.comparison):
         mlflow_client.log_artifact(parent, str(path), "report")
     for figure in (paths.density_figure, paths.horizon_figure, paths.distance_figure):

@@ -1,11 +1,13 @@
 """DVC stage `simulate`: write the embedded default data, N missions in the raw-log layout."""
+
 from pathlib import Path
 
 import hydra
 
 from stbeamsnet.config import to_dataclass
-from stbeamsnet.io import one_line_errors
-from stbeamsnet.simulate import SimConfig, write_missions
+from stbeamsnet.data.sensors import write_missions
+from stbeamsnet.data.simulate import SimConfig
+from stbeamsnet.errors import one_line_errors
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")

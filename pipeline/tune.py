@@ -5,6 +5,7 @@ finished trials, trains the best configuration with train.* settings and scores 
 mission beside the configured model and MA (from the train stage). `tune.worker=true` starts an extra
 process that only runs trials of the same study (see docs/tuning.md).
 """
+
 import logging
 import time
 from pathlib import Path
@@ -12,50 +13,54 @@ from pathlib import Path
 import hydra
 import optuna
 
-from stbeamsnet import tracking, tuning
+from stbeamsnet import tracking
 from stbeamsnet.config import plain, to_dataclass
-from stbeamsnet.experiment import fold_samples, read_stats
-from stbeamsnet.io import one_line_errors
-from stbeamsnet.model import ModelConfig
-from stbeamsnet.splits import read_folds
-from stbeamsnet.training import TrainConfig
-from stbeamsnet.windows import load
+from stbeamsnet.data.samples import load
+from stbeamsnet.data.split import fold_samples, read_folds, read_stats
+from stbeamsnet.errors import one_line_errors
+from stbeamsnet.model.network import ModelConfig
+from stbeamsnet.model.training import TrainConfig
+from stbeamsnet.tuning import results, runs, settings, space, trials
+from stbeamsnet.tuning.storage import ensure_default_study_file, open_storage, open_study, study_name
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
     started = time.monotonic()
-    tune = to_dataclass(tuning.TuneConfig, cfg.tune, "tune")
-    tuning.check_settings(tune)
+    tune = to_dataclass(settings.TuneConfig, cfg.tune, "tune")
+    settings.check_settings(tune)
     model = to_dataclass(ModelConfig, cfg.model, "model")
     train = to_dataclass(TrainConfig, cfg.train, "train")
-    fold = tuning.pick_fold(read_folds(Path(cfg.paths.split)), tune.fold)
-    paths = tuning.TuningPaths.under(cfg.paths.tuning, cfg.paths.figures, cfg.paths.models, cfg.paths.fold_metrics,
-                                     fold.name)
+    fold = settings.pick_fold(read_folds(Path(cfg.paths.split)), tune.fold)
+    paths = settings.TuningPaths.under(
+        cfg.paths.tuning, cfg.paths.figures, cfg.paths.models, cfg.paths.fold_metrics, fold.name
+    )
     if not tune.worker:
-        tuning.check_inputs(paths, fold.name)
-    storage = tuning.open_storage(tune.storage, paths.study, tune.heartbeat_s)
+        results.check_inputs(paths, fold.name)
+    storage = open_storage(tune.storage, paths.study, tune.heartbeat_s)
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
     train_s, val_s, test_s = fold_samples(load(Path(cfg.paths.dataset) / "samples.npz"), fold, cfg.dataset.train_on)
-    objective = tuning.Objective(train_s, val_s, read_stats(Path(cfg.paths.split), fold.name), model, train, cfg.seed)
-    tuning.check_space(tune.space, model, *objective.lengths)
+    objective = settings.Objective(train_s, val_s, read_stats(Path(cfg.paths.split), fold.name), model, train, cfg.seed)
+    space.check_space(tune.space, model, *objective.lengths)
 
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = tuning.open_study(storage, tuning.study_name(tune, objective), tune)
-    track = tuning.open_tracking(cfg.mlflow.tracking_uri, cfg.mlflow.experiment, study, plain(cfg), storage.lock)
-    print(f"tune: study {study.study_name} in {storage.url}, {tuning.finished(study)}/{tune.n_trials} finished")
-    ran = tuning.run_trials(study, storage, objective, tune, track, wait=not tune.worker)
+    study = open_study(storage, study_name(tune, objective), tune)
+    track = runs.open_tracking(cfg.mlflow.tracking_uri, cfg.mlflow.experiment, study, plain(cfg), storage.lock)
+    print(f"tune: study {study.study_name} in {storage.url}, {trials.finished(study)}/{tune.n_trials} finished")
+    ran = trials.run_trials(study, storage, objective, tune, track, wait=not tune.worker)
     if tune.worker:
-        print(f"tune: worker ran {ran} trials; {tuning.finished(study)}/{tune.n_trials} finished")
+        print(f"tune: worker ran {ran} trials; {trials.finished(study)}/{tune.n_trials} finished")
         return
-    tuning.ensure_default_study_file(paths.study)
-    summary = tuning.finish(study, objective, test_s, tune, paths, storage, track, started)
+    ensure_default_study_file(paths.study)
+    summary = results.finish(study, objective, test_s, tune, paths, storage, track, started)
     best, held = summary["best"], summary["heldout"]
-    print(f"tune: best trial {best['trial']} (val loss {best['val_loss']:.5f}); test rmse tuned "
-          f"{held['tuned']['rmse']:.4f}, configured {held['configured']['rmse']:.4f}, ma {held['ma']['rmse']:.4f} m/s "
-          f"({summary['seconds']['stage']:.0f} s)")
+    print(
+        f"tune: best trial {best['trial']} (val loss {best['val_loss']:.5f}); test rmse tuned "
+        f"{held['tuned']['rmse']:.4f}, configured {held['configured']['rmse']:.4f}, ma {held['ma']['rmse']:.4f} m/s "
+        f"({summary['seconds']['stage']:.0f} s)"
+    )
 
 
 if __name__ == "__main__":

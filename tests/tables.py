@@ -1,8 +1,9 @@
 """Small canonical mission tables (the ingest stage's output layout) for tests."""
+
 import numpy as np
 import pandas as pd
 
-from stbeamsnet.rawlog import window_columns
+from stbeamsnet.data.ingest import window_columns
 
 
 def mission_table(n_epochs: int, window: int = 10, seed: int = 0, offset: float = 0.0) -> pd.DataFrame:

@@ -3,7 +3,7 @@ from dataclasses import dataclass
 import pytest
 
 from stbeamsnet.config import ConfigError, compose, load_params, plain, to_dataclass
-from stbeamsnet.windows import DatasetConfig
+from stbeamsnet.data.dataset import DatasetConfig
 
 
 def test_params_yaml_is_the_composition_of_conf():
@@ -39,9 +39,11 @@ def test_to_dataclass_converts_and_rejects():
     with pytest.raises(ConfigError, match=r"x\.nn: unknown key"):
         to_dataclass(Outer, {"nn": 4}, "x")
     with pytest.raises(ConfigError, match=r"x\.n: expected int, got 'three'"):
-        to_dataclass(Outer, {"n": "three"}, "x")
+        to_dataclass(Outer, {"n": "three", "inner": {"std_mps": 1.0}}, "x")
     with pytest.raises(ConfigError, match=r"x\.inner\.std_mps: expected float"):
-        to_dataclass(Outer, {"inner": {"std_mps": "big"}}, "x")
+        to_dataclass(Outer, {"n": 3, "inner": {"std_mps": "big"}}, "x")
+    with pytest.raises(ConfigError, match=r"x\.inner: missing"):
+        to_dataclass(Outer, {"n": 3}, "x")
 
 
 def test_dataset_section_of_conf_is_a_valid_dataclass():
@@ -56,8 +58,7 @@ def test_mlflow_ui_binds_to_the_loopback_unless_told_otherwise():
     root = Path(__file__).resolve().parents[1]
 
     def ui_line(*args):
-        out = subprocess.run(["make", "-n", "ui", *args], cwd=root, capture_output=True,
-                             text=True, check=True).stdout
+        out = subprocess.run(["make", "-n", "ui", *args], cwd=root, capture_output=True, text=True, check=True).stdout
         return next(line for line in out.replace("\\\n", " ").splitlines() if "mlflow ui" in line)
 
     assert "--host 127.0.0.1 --port 5000" in ui_line()
@@ -72,3 +73,38 @@ def test_simulated_missions_compares_folders_not_spellings(tmp_path, monkeypatch
     assert simulated_missions("./data/raw", "data/raw") and simulated_missions(tmp_path / "data/raw", "data/raw/")
     assert not simulated_missions("../shared/data/snapir-akit", "data/raw")
     assert not simulated_missions(None, "data/raw") and not simulated_missions("data/raw", None)
+
+
+def test_every_dataclass_default_is_the_value_of_conf():
+    from stbeamsnet.data.calibrate import CalibrateConfig
+    from stbeamsnet.data.dataset import OutageConfig
+    from stbeamsnet.data.ingest import IngestConfig
+    from stbeamsnet.data.simulate import SimConfig
+    from stbeamsnet.evaluation.horizon import HorizonConfig
+    from stbeamsnet.model.network import ModelConfig
+    from stbeamsnet.model.training import TrainConfig
+    from stbeamsnet.tuning.settings import TuneConfig
+
+    cfg = compose()
+    sections = {
+        "simulate": SimConfig,
+        "ingest": IngestConfig,
+        "dataset": DatasetConfig,
+        "outage": OutageConfig,
+        "horizon": HorizonConfig,
+        "model": ModelConfig,
+        "train": TrainConfig,
+        "tune": TuneConfig,
+        "calibrate": CalibrateConfig,
+    }
+    for key, cls in sections.items():
+        assert to_dataclass(cls, cfg[key], key) == cls(), f"{cls.__name__}'s defaults differ from conf/ {key}"
+
+
+def test_a_key_deleted_from_conf_is_refused_not_defaulted():
+    from stbeamsnet.model.training import TrainConfig
+
+    train = plain(compose())["train"]
+    del train["patience"]
+    with pytest.raises(ConfigError, match=r"train\.patience: missing"):
+        to_dataclass(TrainConfig, train, "train")

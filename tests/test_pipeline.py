@@ -1,4 +1,5 @@
 """The real pipeline: `dvc repro` on profile=tiny in a fresh git + DVC copy of the project."""
+
 import json
 import os
 import shutil
@@ -13,10 +14,12 @@ import pandas as pd
 import pytest
 import yaml
 
-from stbeamsnet.baselines import BASELINES
+from stbeamsnet.evaluation.baselines import BASELINES
+
+pytestmark = pytest.mark.slow  # each test runs `dvc repro` in a fresh project
 
 ROOT = Path(__file__).resolve().parents[1]
-COPIED = ["conf", "pipeline", "src", "dvc.yaml", ".dvc/config", ".dvcignore", ".gitignore"]
+COPIED = ["conf", "pipeline", "src", "dvc.yaml", ".dvc/config", ".dvcignore", ".gitignore", "reports/calibration.json"]
 
 
 def run(cmd: list[str], cwd: Path, check: bool = True) -> subprocess.CompletedProcess:
@@ -59,10 +62,18 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     project, log = tiny
     params = yaml.safe_load((project / "params.yaml").read_text())
     folds = params["split"]["test_missions"]
-    for stage in ["simulate", "ingest", "dataset", "split", *[f"train@{f}" for f in folds], "evaluate", "tune",
-                  "report"]:
+    for stage in [
+        "simulate",
+        "ingest",
+        "dataset",
+        "split",
+        *[f"train@{f}" for f in folds],
+        "evaluate",
+        "tune",
+        "report",
+    ]:
         assert f"Running stage '{stage}'" in log
-    assert "GPU available" in log and "litlogger" not in log   # Lightning's own lines, less its advert
+    assert "GPU available" in log and "litlogger" not in log  # Lightning's own lines, less its advert
     metrics = json.loads((project / "reports/metrics.json").read_text())
     assert sorted(metrics["folds"]) == sorted(folds)
     methods = {"st_beamsnet", *BASELINES, "oracle"}
@@ -72,7 +83,9 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     assert set(horizon["methods"]) == methods and sorted(horizon["folds"]) == sorted(folds)
     report = (project / "reports/report.md").read_text()
     assert "## Noise floor" in report and "## Longer outages" in report and "## What the error costs" in report
-    assert report.startswith("# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, simulated missions)\n")
+    assert report.startswith(
+        "# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, simulated missions)\n"
+    )
     for fold in folds:
         table = pd.read_csv(project / "reports/predictions" / f"{fold}.csv")
         assert list(table.columns[:5]) == ["mission", "t_s", "vx_true", "vy_true", "vz_true"]
@@ -110,9 +123,11 @@ def test_mlflow_has_a_parent_with_one_child_per_fold(tiny):
     params = yaml.safe_load((project / "params.yaml").read_text())
     with sqlite3.connect(project / "mlflow.db") as db:
         parents = db.execute("select run_uuid from tags where key = 'stbeamsnet.role' and value = 'parent'").fetchall()
-        children = db.execute("select p.value from tags p join tags r on p.run_uuid = r.run_uuid "
-                              "where p.key = 'mlflow.parentRunId' and r.key = 'stbeamsnet.role' "
-                              "and r.value = 'child'").fetchall()
+        children = db.execute(
+            "select p.value from tags p join tags r on p.run_uuid = r.run_uuid "
+            "where p.key = 'mlflow.parentRunId' and r.key = 'stbeamsnet.role' "
+            "and r.value = 'child'"
+        ).fetchall()
         epochs = db.execute("select count(*) from metrics where key = 'val_loss'").fetchone()[0]
     assert len(parents) == 1
     assert [c[0] for c in children] == [parents[0][0]] * len(params["split"]["test_missions"])
@@ -144,12 +159,14 @@ def test_real_logs_run_end_to_end_through_the_documented_dvc_exp_run(tmp_path):
     # The clean real DVL is the target: MA's error on it is that of the real README's range and noise.
     assert 0.03 < metrics["overall"]["ma"]["rmse"] < 0.3
     report = (project / "reports/report.md").read_text()
-    assert report.startswith(f"# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, missions from {raw})\n")
+    assert report.startswith(
+        f"# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, missions from {raw})\n"
+    )
     assert f"{metrics['overall']['ma']['rmse']:.4f}" in report
-    (name,) = dvc(project, "exp", "list", "--name-only").split()   # DVC recorded the one experiment
+    (name,) = dvc(project, "exp", "list", "--name-only").split()  # DVC recorded the one experiment
     shown = dvc(project, "exp", "show", "--csv")
     assert name in shown and str(raw) in shown
-    assert {p: p.stat().st_mtime_ns for p in raw.glob("*/*.csv")} == before   # raw logs untouched
+    assert {p: p.stat().st_mtime_ns for p in raw.glob("*/*.csv")} == before  # raw logs untouched
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
@@ -159,8 +176,14 @@ def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tm
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     output = tmp_path / "interrupted.log"
     with open(output, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "dvc", "repro"], cwd=project, env=env, start_new_session=True,
-                                stdout=out, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "dvc", "repro"],
+            cwd=project,
+            env=env,
+            start_new_session=True,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     ckpt = project / "models" / "Trajectory1" / "last.ckpt"
     deadline = time.time() + 120
     while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
@@ -180,8 +203,18 @@ def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tm
 def test_hydra_multirun_sweeps_each_combination_without_touching_dvc_outs(tiny):
     project, _ = tiny
     before = {p: p.read_bytes() for p in (project / "reports" / "predictions").glob("*.csv")}
-    run([sys.executable, "-m", "pipeline.train", "-m", "model.D=8,16", "train.fold=Trajectory1",
-         "hydra.sweep.dir=outputs/multirun/test"], project)
+    run(
+        [
+            sys.executable,
+            "-m",
+            "pipeline.train",
+            "-m",
+            "model.D=8,16",
+            "train.fold=Trajectory1",
+            "hydra.sweep.dir=outputs/multirun/test",
+        ],
+        project,
+    )
     jobs = sorted((project / "outputs" / "multirun" / "test").glob("[0-9]"))
     assert [j.name for j in jobs] == ["0", "1"]
     for job in jobs:
@@ -190,7 +223,9 @@ def test_hydra_multirun_sweeps_each_combination_without_touching_dvc_outs(tiny):
     assert {p: p.read_bytes() for p in (project / "reports" / "predictions").glob("*.csv")} == before
     with sqlite3.connect(project / "mlflow.db") as db:
         names = [r[0] for r in db.execute("select name from runs where name like 'sweep %'")]
-    assert sorted(names) == sorted(["sweep model.D=8 train.fold=Trajectory1", "sweep model.D=16 train.fold=Trajectory1"])
+    assert sorted(names) == sorted(
+        ["sweep model.D=8 train.fold=Trajectory1", "sweep model.D=16 train.fold=Trajectory1"]
+    )
 
 
 def trial_states(db: Path) -> dict[int, str]:
@@ -203,9 +238,11 @@ def trial_states(db: Path) -> dict[int, str]:
         return {}
     try:
         with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1) as con:
-            rows = con.execute("select t.number, t.state, count(p.param_id) from trials t left join trial_params p "
-                               "on p.trial_id = t.trial_id group by t.trial_id").fetchall()
-    except sqlite3.OperationalError:   # the schema is being created
+            rows = con.execute(
+                "select t.number, t.state, count(p.param_id) from trials t left join trial_params p "
+                "on p.trial_id = t.trial_id group by t.trial_id"
+            ).fetchall()
+    except sqlite3.OperationalError:  # the schema is being created
         return {}
     return {n: "DRAWING" if state == "RUNNING" and not drawn else state for n, state, drawn in rows}
 
@@ -216,11 +253,17 @@ def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp
     project = make_project(tmp_path, ["profile=tiny", "tune.n_trials=4"])
     dvc(project, "repro", "train@Trajectory1")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    proc = subprocess.Popen([sys.executable, "-m", "dvc", "repro", "tune"], cwd=project, env=env,
-                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dvc", "repro", "tune"],
+        cwd=project,
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     db = project / "reports" / "tuning" / "study.db"
     deadline = time.time() + 180
-    while time.time() < deadline and proc.poll() is None:   # kill it inside a trial after the first
+    while time.time() < deadline and proc.poll() is None:  # kill it inside a trial after the first
         states = trial_states(db)
         if "COMPLETE" in states.values() and "RUNNING" in states.values():
             break
@@ -240,11 +283,11 @@ def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp
     trials = optuna.load_study(study_name=name, storage=url).get_trials()
     states = [t.state for t in trials]
     assert states.count(optuna.trial.TrialState.FAIL) == 1 and trials[killed[0]].state.name == "FAIL"
-    assert sum(s.is_finished() for s in states) - 1 == 4          # n_trials finished, beside the killed one
+    assert sum(s.is_finished() for s in states) - 1 == 4  # n_trials finished, beside the killed one
     retry = [t for t in trials if t.system_attrs.get("failed_trial") == killed[0]]
-    drawn = before[killed[0]].params   # what the killed trial had drawn is reused, the rest drawn anew
+    drawn = before[killed[0]].params  # what the killed trial had drawn is reused, the rest drawn anew
     assert drawn and len(retry) == 1 and drawn.items() <= retry[0].params.items()
-    for n, t in before.items():             # finished work is never lost nor redone
+    for n, t in before.items():  # finished work is never lost nor redone
         if t.state.is_finished():
             assert trials[n].state == t.state and trials[n].value == t.value
     summary = json.loads((project / "reports" / "tuning" / "summary.json").read_text())
@@ -252,29 +295,51 @@ def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp
     assert "Data and pipelines are up to date" in dvc(project, "status", "tune")
 
 
-@pytest.mark.parametrize("override, message", [
-    ("tune.storage=postgresql://me:secret@127.0.0.1:9/x", "tune.storage: cannot open postgresql://***@127.0.0.1:9/x"),
-    ("mlflow.tracking_uri=http://127.0.0.1:9", "mlflow.tracking_uri: http://127.0.0.1:9 is unreachable"),
-    ("tune.fold=Trajectory7", "tune.fold: Trajectory7 is not a fold"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "tune.storage=postgresql://me:secret@127.0.0.1:9/x",
+            "tune.storage: cannot open postgresql://***@127.0.0.1:9/x",
+        ),
+        ("mlflow.tracking_uri=http://127.0.0.1:9", "mlflow.tracking_uri: http://127.0.0.1:9 is unreachable"),
+        ("tune.fold=Trajectory7", "tune.fold: Trajectory7 is not a fold"),
+    ],
+)
 def test_bad_tune_settings_fail_before_any_trial_and_touch_nothing(tiny, override, message):
     project, _ = tiny
     tuning_dir = project / "reports" / "tuning"
     before = {p: p.read_bytes() for p in tuning_dir.iterdir()}
-    done = run([sys.executable, "-m", "pipeline.tune", "--config-dir", ".", "--config-name", "params", override,
-                "hydra.run.dir=outputs/bad"], project, check=False)
+    done = run(
+        [
+            sys.executable,
+            "-m",
+            "pipeline.tune",
+            "--config-dir",
+            ".",
+            "--config-name",
+            "params",
+            override,
+            "hydra.run.dir=outputs/bad",
+        ],
+        project,
+        check=False,
+    )
     assert done.returncode != 0 and "Traceback" not in done.stderr
     assert message in done.stderr + done.stdout
     assert {p: p.read_bytes() for p in tuning_dir.iterdir()} == before
 
 
 def test_a_stage_that_got_sigint_never_exits_0_even_if_a_library_swallowed_it():
-    swallowing = ("import os, signal, time, pipeline\n"
-                  "try:\n    os.kill(os.getpid(), signal.SIGINT)\n    time.sleep(5)\n"
-                  "except KeyboardInterrupt:\n    pass\n"
-                  "print('carried on')\n")
+    swallowing = (
+        "import os, signal, time, pipeline\n"
+        "try:\n    os.kill(os.getpid(), signal.SIGINT)\n    time.sleep(5)\n"
+        "except KeyboardInterrupt:\n    pass\n"
+        "print('carried on')\n"
+    )
     done = subprocess.run([sys.executable, "-c", swallowing], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert done.stdout == "carried on\n" and done.returncode == 128 + signal.SIGINT
-    plain = subprocess.run([sys.executable, "-c", "import pipeline; print('done')"], cwd=ROOT, capture_output=True,
-                           text=True, timeout=60)
+    plain = subprocess.run(
+        [sys.executable, "-c", "import pipeline; print('done')"], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
     assert plain.stdout == "done\n" and plain.returncode == 0

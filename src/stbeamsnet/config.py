@@ -4,6 +4,7 @@
 `dvc exp run -S key=value` rewrites), a user runs a stage on `conf/` directly; `python -m
 stbeamsnet.config` writes params.yaml and `--check` fails when the two disagree.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,11 +16,9 @@ from pathlib import Path
 import yaml
 from omegaconf import DictConfig, OmegaConf
 
+from stbeamsnet.errors import ConfigError
+
 PARAMS_FILE = "params.yaml"
-
-
-class ConfigError(ValueError):
-    """A configuration value is unknown, of the wrong type or out of range."""
 
 
 def repo_root(start: Path | None = None) -> Path:
@@ -61,7 +60,7 @@ def load_params(path: Path | None = None) -> dict:
 
 
 def simulated_missions(raw_dir, simulated) -> bool:
-    """Return True when data.raw_dir is the simulator's folder (paths.simulated): only there is the GT attitude exact."""
+    """Return True when data.raw_dir is the simulator's folder (paths.simulated), where GT attitude is exact."""
     return raw_dir is not None and simulated is not None and Path(raw_dir).resolve() == Path(simulated).resolve()
 
 
@@ -87,7 +86,11 @@ def _check_type(value, hint, key: str):
 
 
 def to_dataclass(cls, node, key: str):
-    """Return `cls` built from the mapping `node`; unknown keys and wrong types raise ConfigError."""
+    """Return `cls` built from the mapping `node`; unknown or missing keys and wrong types raise ConfigError.
+
+    Every field must be given: conf/ is the one source of the values, and a key deleted there must
+    fail rather than fall back to a dataclass default.
+    """
     if isinstance(node, DictConfig):
         node = OmegaConf.to_container(node, resolve=True)
     if not isinstance(node, dict):
@@ -97,6 +100,9 @@ def to_dataclass(cls, node, key: str):
     unknown = sorted(set(node) - names)
     if unknown:
         raise ConfigError(f"{key}.{unknown[0]}: unknown key (known: {', '.join(sorted(names))})")
+    missing = [f.name for f in dataclasses.fields(cls) if f.name not in node]
+    if missing:
+        raise ConfigError(f"{key}.{missing[0]}: missing; every key of {key} must be set in conf/")
     values = {}
     for name, value in node.items():
         hint = hints[name]

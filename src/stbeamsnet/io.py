@@ -1,16 +1,16 @@
-"""Atomic outputs and the one-line errors every stage ends with on bad input."""
+"""Atomic outputs, JSON files and the digest that identifies a set of samples."""
+
 from __future__ import annotations
 
 import contextlib
-import functools
+import hashlib
 import json
 import os
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
-from stbeamsnet.config import ConfigError
+import numpy as np
 
 
 @contextlib.contextmanager
@@ -67,16 +67,9 @@ def read_json(path: Path):
         return json.load(f)
 
 
-def one_line_errors(stage):
-    """Wrap a stage main: a bad input or configuration prints one line and exits with status 2."""
-    from stbeamsnet.rawlog import RawLogError
-
-    @functools.wraps(stage)
-    def run(*args, **kwargs):
-        try:
-            return stage(*args, **kwargs)
-        except (RawLogError, ConfigError, ValueError, FileNotFoundError) as err:
-            print(f"error: {err}", file=sys.stderr)
-            sys.exit(2)
-
-    return run
+def digest(samples: dict, keys=("imu", "dvl_past", "target")) -> str:
+    """Return the SHA-256 hex digest of the arrays `keys` of a set of samples: equal data, equal digest."""
+    h = hashlib.sha256()
+    for key in keys:
+        h.update(np.ascontiguousarray(samples[key]).tobytes())
+    return h.hexdigest()

@@ -1,8 +1,9 @@
 """Figures: forecast-vs-truth traces of a test mission, the speed-error density of the paper's Fig. 4,
-error curves against the outage horizon.
+error curves against the outage horizon, the tuning history and the hyper-parameter importance.
 
 Every figure is saved by `save`, without the Software metadata, so equal data give equal bytes.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -15,20 +16,17 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from stbeamsnet.io import atomic_file  # noqa: E402
-
-AXES = ("vx", "vy", "vz")
+from stbeamsnet.names import columns, methods_of, true_columns  # noqa: E402
 
 
 def speed(table: pd.DataFrame, prefix: str) -> np.ndarray:
     """Return the speed of the vectors `<prefix>_vx..vz` (or `vx_true..` for prefix 'true')."""
-    cols = [f"{a}_true" for a in AXES] if prefix == "true" else [f"{prefix}_{a}" for a in AXES]
+    cols = true_columns() if prefix == "true" else columns(prefix)
     return np.linalg.norm(table[cols].to_numpy(), axis=1)
 
 
 def forecast_figure(table: pd.DataFrame, title: str, path: Path, methods: list[str] | None = None) -> Path:
     """Write a figure of each method's forecast speed against the truth at the outage epochs."""
-    from stbeamsnet.experiment import methods_of
-
     methods = methods or methods_of(table)
     fig, ax = plt.subplots(figsize=(9, 3.2))
     t = table["t_s"].to_numpy()
@@ -90,8 +88,14 @@ def error_density_figure(errors: dict[str, np.ndarray], labels: dict[str, str], 
     return save(fig, path)
 
 
-def trace_figure(table: pd.DataFrame, title: str, path: Path, methods: list[str], labels: dict[str, str],
-                 truth: pd.DataFrame | None = None) -> Path:
+def trace_figure(
+    table: pd.DataFrame,
+    title: str,
+    path: Path,
+    methods: list[str],
+    labels: dict[str, str],
+    truth: pd.DataFrame | None = None,
+) -> Path:
     """Write a mission's forecast speeds and speed errors at the outage epochs against the truth.
 
     `truth` (t_s, speed at every epoch of the mission) draws the clean speed between outages too;
@@ -123,8 +127,15 @@ def trace_figure(table: pd.DataFrame, title: str, path: Path, methods: list[str]
     return save(fig, path)
 
 
-def curves_figure(x, panels: list[tuple[str, dict[str, list[float]]]], labels: dict[str, str], xlabel: str,
-                  title: str, path: Path, reference: str | None = None) -> Path:
+def curves_figure(
+    x,
+    panels: list[tuple[str, dict[str, list[float]]]],
+    labels: dict[str, str],
+    xlabel: str,
+    title: str,
+    path: Path,
+    reference: str | None = None,
+) -> Path:
     """Write one panel per (y label, {method: values against x}); the `reference` method is drawn dashed black.
 
     A method keeps its colour in every panel. The y axis is logarithmic: errors that grow with the
@@ -143,5 +154,52 @@ def curves_figure(x, panels: list[tuple[str, dict[str, list[float]]]], labels: d
         ax.grid(alpha=0.3, which="both")
     axes[0][0].legend(fontsize=8, loc="upper left")
     fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return save(fig, path)
+
+
+def tuning_history_figure(study, path: Path) -> Path:
+    """Write the validation loss of every trial and the best so far, by trial number."""
+    from optuna.trial import TrialState
+
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    trials = study.get_trials(deepcopy=False)
+    for state, style in ((TrialState.COMPLETE, "o"), (TrialState.PRUNED, "x")):
+        shown = [t for t in trials if t.state == state and t.value is not None]
+        label = "complete" if state == TrialState.COMPLETE else "pruned (last epoch's loss)"
+        ax.plot([t.number for t in shown], [t.value for t in shown], style, label=label)
+    complete = sorted((t.number, t.value) for t in trials if t.state == TrialState.COMPLETE)
+    if complete:
+        ax.step(
+            [n for n, _ in complete],
+            np.minimum.accumulate([v for _, v in complete]),
+            "k-",
+            where="post",
+            lw=1,
+            label="best so far",
+        )
+        ax.set_yscale("log" if min(v for _, v in complete) > 0 else "linear")
+    else:
+        ax.text(0.5, 0.5, "no complete trial yet", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("trial")
+    ax.set_ylabel("validation loss")
+    ax.set_title(f"Tuning history ({study.study_name})", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save(fig, path)
+
+
+def importance_figure(values: dict[str, float] | str, n_complete: int, path: Path) -> Path:
+    """Write a bar chart of the importances, or the reason there are none."""
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    if isinstance(values, str):
+        ax.text(0.5, 0.5, values, ha="center", va="center", wrap=True, transform=ax.transAxes)
+        ax.set_axis_off()
+    else:
+        names = list(values)[::-1]
+        ax.barh(names, [values[n] for n in names])
+        ax.set_xlabel("importance (fANOVA, complete trials)")
+    ax.set_title(f"Hyper-parameter importance ({n_complete} complete trials)", fontsize=9)
     fig.tight_layout()
     return save(fig, path)

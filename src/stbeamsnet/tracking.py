@@ -5,14 +5,17 @@ folds run as separate DVC stages (separate processes), so a parent is found agai
 hash of the configuration (all but the fold) and the git commit. A fold that already has a child
 in the newest parent with that key starts a new parent: a new execution.
 """
+
 from __future__ import annotations
 
 import hashlib
 import json
 import subprocess
+import time
 from pathlib import Path
 
 from stbeamsnet.config import repo_root
+from stbeamsnet.errors import ConfigError
 
 PARENT_KEY = "stbeamsnet.parent_key"
 ROLE = "stbeamsnet.role"
@@ -24,13 +27,13 @@ def tracking_uri(uri: str | None = None) -> str:
 
 
 def check_reachable(uri: str) -> None:
-    """Raise ValueError naming mlflow.tracking_uri when the store cannot be opened within seconds."""
+    """Raise ConfigError naming mlflow.tracking_uri when the store cannot be opened within seconds."""
     import mlflow
 
     if uri.startswith("sqlite:///"):
-        folder = Path(uri[len("sqlite:///"):]).parent
+        folder = Path(uri[len("sqlite:///") :]).parent
         if not folder.is_dir():
-            raise ValueError(f"mlflow.tracking_uri: folder {folder} does not exist")
+            raise ConfigError(f"mlflow.tracking_uri: folder {folder} does not exist")
         return
     if uri.startswith(("http://", "https://")):
         import urllib.request
@@ -38,21 +41,23 @@ def check_reachable(uri: str) -> None:
         try:
             urllib.request.urlopen(uri.rstrip("/") + "/health", timeout=3)
         except Exception as err:  # noqa: BLE001 - any failure means unreachable
-            raise ValueError(f"mlflow.tracking_uri: {uri} is unreachable ({err})") from None
+            raise ConfigError(f"mlflow.tracking_uri: {uri} is unreachable ({err})") from None
         return
     try:  # a database URL: connecting is the check
         mlflow.tracking.MlflowClient(tracking_uri=uri).search_experiments(max_results=1)
     except Exception as err:  # noqa: BLE001 - any failure means unreachable
-        raise ValueError(f"mlflow.tracking_uri: {uri} cannot be opened ({str(err).splitlines()[0]})") from None
+        raise ConfigError(f"mlflow.tracking_uri: {uri} cannot be opened ({str(err).splitlines()[0]})") from None
 
 
 def git_commit() -> str:
     """Return the current git commit, with '+dirty' when the work tree has changes, or 'unknown'."""
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                check=True, cwd=repo_root()).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, cwd=repo_root()).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True, cwd=repo_root()
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, cwd=repo_root()
+        ).stdout.strip()
         return commit + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
@@ -98,44 +103,69 @@ def parent_key(params: dict) -> str:
 def parent_run(mlflow_client, exp_id: str, params: dict, fold: str | None, name: str) -> str:
     """Return the id of the parent run for this execution, creating it when needed."""
     key = parent_key(params)
-    found = mlflow_client.search_runs([exp_id], filter_string=f"tags.`{PARENT_KEY}` = '{key}'",
-                                      order_by=["attributes.start_time DESC"], max_results=1)
+    found = mlflow_client.search_runs(
+        [exp_id], filter_string=f"tags.`{PARENT_KEY}` = '{key}'", order_by=["attributes.start_time DESC"], max_results=1
+    )
     if found:
         run_id = found[0].info.run_id
         if fold is None:
             return run_id
         earlier = mlflow_client.search_runs(
-            [exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{run_id}' and params.fold = '{fold}'")
+            [exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{run_id}' and params.fold = '{fold}'"
+        )
         if not any(r.info.status == "FINISHED" for r in earlier):
             for r in earlier:  # a fold that was killed: its run ends as KILLED, the retry joins the same parent
                 mlflow_client.set_terminated(r.info.run_id, status="KILLED")
             return run_id
     run = mlflow_client.create_run(exp_id, run_name=name, tags={PARENT_KEY: key, ROLE: "parent"})
-    for k, v in flatten(params).items():
-        mlflow_client.log_param(run.info.run_id, k, v)
-    mlflow_client.log_param(run.info.run_id, "git_commit", git_commit())
+    log_params(mlflow_client, run.info.run_id, {**params, "git_commit": git_commit()})
     return run.info.run_id
+
+
+def pipeline_parent(uri: str | None, experiment: str, params: dict, name: str):
+    """Return (client, experiment id, parent run id) of this pipeline execution, the run created if needed."""
+    mlflow_client = client(uri)
+    exp_id = experiment_id(mlflow_client, experiment)
+    return mlflow_client, exp_id, parent_run(mlflow_client, exp_id, params, None, name)
 
 
 def child_run(mlflow_client, exp_id: str, parent_id: str, name: str, params: dict, tags: dict | None = None) -> str:
     """Return the id of a new run nested in `parent_id` with `params` logged."""
-    run = mlflow_client.create_run(exp_id, run_name=name,
-                                   tags={"mlflow.parentRunId": parent_id, ROLE: "child", **(tags or {})})
-    mlflow_client.log_batch(run.info.run_id, params=[_param(k, v) for k, v in flatten(params).items()])
+    run = mlflow_client.create_run(
+        exp_id, run_name=name, tags={"mlflow.parentRunId": parent_id, ROLE: "child", **(tags or {})}
+    )
+    log_params(mlflow_client, run.info.run_id, params)
     return run.info.run_id
 
 
-def _param(key: str, value: str):
+def log_params(mlflow_client, run_id: str, params: dict) -> None:
+    """Log nested params as flat `a.b` names, in batches of MLflow's limit (100), values cut to its 6000 chars."""
     from mlflow.entities import Param
 
-    return Param(key, value[:6000])
+    flat = [Param(k, v[:6000]) for k, v in flatten(params).items()]
+    for i in range(0, len(flat), 100):
+        mlflow_client.log_batch(run_id, params=flat[i : i + 100])
 
 
 def log_metrics(mlflow_client, run_id: str, metrics: dict, prefix: str = "") -> None:
     """Log nested numeric metrics as flat `prefix.a.b` names."""
     from mlflow.entities import Metric
-    import time
 
     now = int(time.time() * 1000)
     flat = {k: float(v) for k, v in flatten(metrics, prefix).items()}
     mlflow_client.log_batch(run_id, metrics=[Metric(k.replace("/", "_"), v, now, 0) for k, v in flat.items()])
+
+
+def log_curves(mlflow_client, run_id: str, curves: dict, prefix: str = "") -> None:
+    """Log horizon curves as `prefix<method>.<metric>`, one value per outage step (MLflow's step)."""
+    from mlflow.entities import Metric
+
+    now = int(time.time() * 1000)
+    metrics = [
+        Metric(f"{prefix}{method}.{name}", float(v), now, step)
+        for method, values in curves["methods"].items()
+        for name, series in values.items()
+        for step, v in zip(curves["steps"], series)
+    ]
+    for i in range(0, len(metrics), 1000):  # MLflow's batch limit
+        mlflow_client.log_batch(run_id, metrics=metrics[i : i + 1000])

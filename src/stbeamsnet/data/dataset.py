@@ -1,0 +1,148 @@
+"""The dataset stage: the complete-outage scenario and the samples every method sees.
+
+A sample is one DVL epoch k: the IMU window of the interval (t_{k-1}, t_k] (the samples between the
+last DVL epoch and the target), the n previous *measured* DVL vectors (unit-under-test noise), and the
+clean DVL vector at k as the target. It also keeps what only the scoring may use: the clean versions
+of the n past vectors (the noise-floor oracle) and the GT attitude at k (navigation-frame costs).
+
+Which epochs are used:
+- scored: the outage epochs of the test mission only (the vector removed every `period_s` seconds,
+  `length_s` consecutive epochs at a time), whose n predecessors are always measured;
+- trained on (`train_on`): `all` takes every epoch with n predecessors in the training missions,
+  since a training mission is fully measured and the forecasting task is the same at every epoch
+  (four times the samples of `outage`); `outage` takes the outage epochs only, as the paper's
+  scenario does literally.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from stbeamsnet.data.beams import NoiseConfig, unit_under_test
+from stbeamsnet.data.ingest import imu_window_array
+from stbeamsnet.data.samples import concat, save
+from stbeamsnet.errors import ConfigError, InputError
+from stbeamsnet.io import atomic_dir, write_json
+
+
+@dataclass(frozen=True)
+class OutageConfig:
+    period_s: int = 4  # one outage starts every period_s DVL epochs (1 Hz)
+    length_s: int = 1  # consecutive missing epochs per outage (the paper: 1)
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    n_past: int = 3  # n previous measured DVL vectors
+    train_on: str = "all"  # all | outage
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+
+
+def check_scenario(dataset: DatasetConfig, outage: OutageConfig) -> None:
+    """Raise ConfigError when the outage scenario cannot give every outage n measured predecessors."""
+    if dataset.n_past < 1:
+        raise ConfigError(f"dataset.n_past must be >= 1, got {dataset.n_past}")
+    if dataset.train_on not in ("all", "outage"):
+        raise ConfigError(f"dataset.train_on must be 'all' or 'outage', got {dataset.train_on!r}")
+    if dataset.noise.std_mps < 0:
+        raise ConfigError(f"dataset.noise.std_mps must be >= 0, got {dataset.noise.std_mps}")
+    if not 0 < dataset.noise.theta_deg < 90:
+        raise ConfigError(f"dataset.noise.theta_deg must be between 0 and 90, got {dataset.noise.theta_deg}")
+    if outage.length_s < 1:
+        raise ConfigError(f"outage.length_s must be >= 1, got {outage.length_s}")
+    if outage.period_s - outage.length_s < dataset.n_past:
+        raise ConfigError(
+            f"outage.period_s={outage.period_s} is too short: with outage.length_s={outage.length_s} "
+            f"it leaves fewer than dataset.n_past={dataset.n_past} measured epochs between outages"
+        )
+
+
+def outage_mask(epoch: np.ndarray, outage: OutageConfig) -> np.ndarray:
+    """Return True for epochs inside an outage: k mod period < length, from the first full period on."""
+    epoch = np.asarray(epoch)
+    return (epoch >= outage.period_s) & (epoch % outage.period_s < outage.length_s)
+
+
+def mission_seed(seed: int, mission: str) -> np.random.Generator:
+    """Return the noise generator of one mission, independent of which other missions exist."""
+    return np.random.default_rng([seed, zlib.crc32(mission.encode())])
+
+
+def build_windows(
+    table: pd.DataFrame,
+    mission: str,
+    dataset: DatasetConfig,
+    outage: OutageConfig,
+    rng: np.random.Generator,
+    window: int,
+) -> dict[str, np.ndarray]:
+    """Return the samples (arrays named as ARRAYS) of one ingested mission table."""
+    n = dataset.n_past
+    v_clean = table[["dvl_x", "dvl_y", "dvl_z"]].to_numpy()
+    v_measured = unit_under_test(v_clean, dataset.noise, rng)
+    epoch = table["epoch"].to_numpy().astype(np.int64)
+    t_s = table["t_s"].to_numpy()
+    rows = np.arange(n, len(table))
+    past = rows[:, None] - np.arange(n, 0, -1)[None, :]  # (N, n) oldest first
+    return {
+        "imu": imu_window_array(table, window)[rows].astype(np.float32),  # (N, window, 6)
+        "dvl_past": v_measured[past].astype(np.float32),  # (N, n, 3)
+        "dvl_past_clean": v_clean[past].astype(np.float32),  # (N, n, 3) oracle only
+        "target": v_clean[rows].astype(np.float32),  # (N, 3)
+        "attitude": table[["gt_roll", "gt_pitch", "gt_yaw"]].to_numpy()[rows],  # (N, 3) [rad], scoring only
+        "mission": np.full(len(rows), mission),
+        "epoch": epoch[rows],
+        "t_s": t_s[rows],
+        "dt_s": t_s[rows] - t_s[rows - 1],
+        "is_outage": outage_mask(epoch[rows], outage),
+    }
+
+
+def make_dataset(
+    ingested_dir: Path, out_dir: Path, dataset: DatasetConfig, outage: OutageConfig, seed: int, window: int
+) -> dict:
+    """Write `samples.npz` and `summary.json` for every ingested mission; return the summary."""
+    check_scenario(dataset, outage)
+    tables = sorted(Path(ingested_dir).glob("*.parquet"), key=lambda p: mission_order(p.stem))
+    if not tables:
+        raise InputError(f"{ingested_dir}: no ingested missions (*.parquet); run the ingest stage")
+    parts, missions = [], []
+    for path in tables:
+        table = pd.read_parquet(path)
+        part = build_windows(table, path.stem, dataset, outage, mission_seed(seed, path.stem), window)
+        parts.append(part)
+        missions.append(
+            {
+                "mission": path.stem,
+                "epochs": len(table),
+                "duration_s": float(table["t_s"].iloc[-1] - table["t_s"].iloc[0]),
+                "samples": int(len(part["target"])),
+                "outage_epochs": int(part["is_outage"].sum()),
+                "mean_speed_mps": float(np.linalg.norm(part["target"], axis=1).mean()),
+            }
+        )
+    samples = concat(parts)
+    summary = {
+        "missions": missions,
+        "n_samples": int(len(samples["target"])),
+        "n_outage": int(samples["is_outage"].sum()),
+        "window": window,
+        "dataset": asdict(dataset),
+        "outage": asdict(outage),
+        "seed": seed,
+    }
+    with atomic_dir(out_dir) as tmp:
+        save(samples, tmp / "samples.npz")
+        write_json(tmp / "summary.json", summary)
+    return summary
+
+
+def mission_order(name: str) -> tuple:
+    """Return a sort key that puts Trajectory2 before Trajectory10."""
+    digits = "".join(c for c in name if c.isdigit())
+    return (name.rstrip("0123456789"), int(digits) if digits else -1, name)

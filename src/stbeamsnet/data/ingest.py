@@ -1,0 +1,261 @@
+"""The ingest stage: validation of the raw logs' content and IMU-to-DVL alignment.
+
+A raw folder holds missions `TrajectoryK/` with `IMU_trajectoryK.csv` (~100 Hz),
+`DVL_trajectoryK.csv` (~1 Hz) and `GT_trajectoryK.csv` (~1 Hz). Each mission becomes one
+canonical table, one row per DVL epoch k >= 1: the DVL vector, the ground truth interpolated
+to t_k, and the IMU resampled by timestamp at `window` instants of the interval (t_{k-1}, t_k].
+The clocks are separate exports that drift against each other, so rows are never matched by
+index. Every problem raises RawLogError with a one-line message naming file and line; the
+files themselves are read by `rawfiles`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import secrets
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from stbeamsnet.data.rawfiles import DVL_COLUMNS, GT_COLUMNS, IMU_COLUMNS, list_missions, mission_files, read_csv
+from stbeamsnet.errors import ConfigError, RawLogError
+
+WINDOW_CHANNELS = ["acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z"]
+GT_TABLE_COLUMNS = ["gt_lon", "gt_lat", "gt_alt", "gt_vn", "gt_ve", "gt_vd", "gt_roll", "gt_pitch", "gt_yaw"]
+HEAD_COLUMNS = ["epoch", "t_s", "dvl_x", "dvl_y", "dvl_z", *GT_TABLE_COLUMNS]
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    """Resampling and validation settings of the ingest stage."""
+
+    window: int = 100  # IMU samples per DVL interval after resampling
+    max_imu_gap_s: float = 0.05  # a longer hole in the IMU clock is an error, shorter ones are interpolated
+    min_epochs: int = 10  # a mission with fewer DVL epochs is refused
+    window_tolerance: float = 0.2  # raw IMU samples per DVL interval may differ from window by this fraction
+    time_tol_s: float = 1e-6  # round-off allowed when DVL epochs are compared with the IMU and GT spans
+    acc_norm_range_mps2: tuple[float, float] = (8.8, 10.8)  # mean |ACC| is ~g at sea; ~1 means g, ~1000 mg
+    gyro_max_radps: float = 5.0  # no AUV turns faster; a larger rate means deg/s
+    speed_max_mps: float = 10.0  # no AUV is faster; a larger DVL or GT speed means cm/s or mm/s
+    gyro_yaw_ratio_range: tuple[float, float] = (0.25, 4.0)  # RMS gyro z over RMS GT yaw rate; deg/s gives ~57
+    min_yaw_rate_radps: float = 0.005  # below this RMS GT yaw rate the ratio is noise and is not checked
+
+    def __post_init__(self):
+        if self.window < 1 or self.min_epochs < 2 or self.max_imu_gap_s <= 0:
+            raise ConfigError(f"ingest: needs window >= 1, min_epochs >= 2 and max_imu_gap_s > 0, got {self}")
+
+
+def window_columns(window: int) -> list[str]:
+    """Return the canonical table's IMU-window column names, channel-major: acc_x_00 .. gyro_z_99."""
+    width = max(2, len(str(window - 1)))
+    return [f"{ch}_{j:0{width}d}" for ch in WINDOW_CHANNELS for j in range(window)]
+
+
+def imu_window_array(table: pd.DataFrame, window: int) -> np.ndarray:
+    """Return the IMU windows of a canonical table as (N, window, 6), channels as WINDOW_CHANNELS."""
+    flat = table[window_columns(window)].to_numpy(np.float64)  # (N, 6 * window)
+    return flat.reshape(len(table), len(WINDOW_CHANNELS), window).transpose(0, 2, 1)
+
+
+def read_mission(folder: Path, cfg: IngestConfig) -> pd.DataFrame:
+    """Return the canonical table of one mission folder (one row per DVL epoch k >= 1)."""
+    folder = Path(folder)
+    paths = mission_files(folder)
+    imu = read_csv(paths["IMU"], IMU_COLUMNS)
+    dvl = read_csv(paths["DVL"], DVL_COLUMNS)
+    gt = read_csv(paths["GT"], GT_COLUMNS)
+    if len(dvl) < cfg.min_epochs:
+        raise RawLogError(paths["DVL"], f"{len(dvl)} DVL epochs, a mission needs at least min_epochs={cfg.min_epochs}")
+    _check_units(paths, imu, dvl, gt, cfg)
+    _check_clocks(paths, imu[:, 0], dvl[:, 0], gt[:, 0], cfg)
+    table = _align(imu, dvl, gt, cfg.window)
+    _check_yaw_rate(paths["IMU"], table, cfg)
+    return table
+
+
+def ingest(raw_dir: Path, out_dir: Path, cfg: IngestConfig) -> list[str]:
+    """Return the mission names after writing out_dir/<mission>.parquet for every mission in raw_dir.
+
+    All missions are read and validated before anything is written; the tables go to a
+    temporary sibling folder that replaces out_dir only at the end, so a failure leaves an
+    old out_dir as it was and no partial output.
+    """
+    raw_dir, out_dir = Path(raw_dir), Path(out_dir)
+    missions = list_missions(raw_dir)
+    raw, out = raw_dir.resolve(), out_dir.resolve()
+    if out == raw or out in raw.parents:
+        raise RawLogError(out_dir, f"output folder would replace the raw folder {raw_dir}")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise RawLogError(out_dir, "output path exists and is not a folder")
+    tables = [(name, read_mission(folder, cfg)) for name, folder in missions]
+
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tag = f"{os.getpid()}-{secrets.token_hex(4)}"
+    tmp = out_dir.parent / f".{out_dir.name}.new-{tag}"
+    tmp.mkdir()  # plain mkdir, not mkdtemp: the output gets the usual permissions
+    old = None
+    try:
+        for name, table in tables:
+            table.to_parquet(tmp / f"{name}.parquet", index=False)
+        if out_dir.exists():
+            old = out_dir.parent / f".{out_dir.name}.old-{tag}"
+            out_dir.rename(old)
+        tmp.rename(out_dir)
+    except BaseException:
+        if old is not None and old.exists() and not out_dir.exists():
+            old.rename(out_dir)  # put the previous output back
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    return [name for name, _ in missions]
+
+
+# ---------------------------------------------------------------- content checks
+
+
+def _check_units(paths: dict[str, Path], imu: np.ndarray, dvl: np.ndarray, gt: np.ndarray, cfg: IngestConfig) -> None:
+    """Raise RawLogError when a log's values are in obviously wrong units."""
+    lo, hi = cfg.acc_norm_range_mps2
+    acc_norm = np.linalg.norm(imu[:, 1:4], axis=1).mean()
+    if not lo <= acc_norm <= hi:
+        raise RawLogError(
+            paths["IMU"],
+            f"mean |ACC| is {acc_norm:.4g}, expected about 9.8 m/s^2 "
+            f"(between {lo} and {hi}); is the accelerometer in g or mg?",
+        )
+    gyro = np.abs(imu[:, 4:7])
+    if (gyro > cfg.gyro_max_radps).any():
+        row, col = divmod(int(np.argmax(gyro > cfg.gyro_max_radps)), 3)
+        raise RawLogError(
+            paths["IMU"],
+            f"|{IMU_COLUMNS[4 + col]}| = {gyro[row, col]:.4g} exceeds gyro_max_radps="
+            f"{cfg.gyro_max_radps}; is the gyro in deg/s?",
+            row + 2,
+        )
+    for kind, speed in (("DVL", np.linalg.norm(dvl[:, 1:4], axis=1)), ("GT", np.linalg.norm(gt[:, 4:7], axis=1))):
+        if (speed > cfg.speed_max_mps).any():
+            row = int(np.argmax(speed > cfg.speed_max_mps))
+            raise RawLogError(
+                paths[kind],
+                f"speed {speed[row]:.4g} exceeds speed_max_mps={cfg.speed_max_mps}, "
+                "which no AUV reaches; is the velocity in cm/s or mm/s?",
+                row + 2,
+            )
+    # Angles and geodetic position in radians; degrees overflow these bounds.
+    bounds = {
+        1: (-math.pi, 2 * math.pi),
+        2: (-math.pi / 2, math.pi / 2),
+        7: (-math.pi, math.pi),
+        8: (-math.pi, math.pi),
+        9: (-2 * math.pi, 2 * math.pi),
+    }
+    for col, (lo, hi) in bounds.items():
+        out = (gt[:, col] < lo - 1e-9) | (gt[:, col] > hi + 1e-9)
+        if out.any():
+            row = int(np.argmax(out))
+            raise RawLogError(
+                paths["GT"],
+                f"{GT_COLUMNS[col]} = {gt[row, col]:.6g} is outside [{lo:.4g}, {hi:.4g}]; is it in degrees?",
+                row + 2,
+            )
+
+
+def _check_clocks(
+    paths: dict[str, Path], t_imu: np.ndarray, t_dvl: np.ndarray, t_gt: np.ndarray, cfg: IngestConfig
+) -> None:
+    """Raise RawLogError when the IMU clock has a hole or the IMU and GT do not cover every DVL epoch."""
+    dt = np.diff(t_imu)
+    if (dt > cfg.max_imu_gap_s).any():
+        i = int(np.argmax(dt > cfg.max_imu_gap_s))
+        raise RawLogError(
+            paths["IMU"],
+            f"IMU clock gap of {dt[i]:.4g} s after t = {t_imu[i]:.6g} s exceeds max_imu_gap_s={cfg.max_imu_gap_s}",
+            i + 3,
+        )
+    tol = cfg.time_tol_s
+    if t_dvl[-1] < t_gt[0] - tol or t_dvl[0] > t_gt[-1] + tol:
+        raise RawLogError(
+            paths["DVL"],
+            f"DVL times [{t_dvl[0]:.6g}, {t_dvl[-1]:.6g}] s and GT times "
+            f"[{t_gt[0]:.6g}, {t_gt[-1]:.6g}] s ({paths['GT'].name}) do not overlap",
+        )
+    for other, t in (("IMU", t_imu), ("GT", t_gt)):
+        outside = (t_dvl < t[0] - tol) | (t_dvl > t[-1] + tol)
+        if outside.any():
+            row = int(np.argmax(outside))
+            raise RawLogError(
+                paths["DVL"],
+                f"DVL time {t_dvl[row]:.6g} s is outside the {other} span "
+                f"[{t[0]:.6g}, {t[-1]:.6g}] s ({paths[other].name})",
+                row + 2,
+            )
+
+    # Raw IMU samples in each interval (t_{k-1}, t_k]: a wrong IMU rate or a DVL dropout shows here.
+    counts = np.diff(np.searchsorted(t_imu, t_dvl, side="right"))
+    lo, hi = cfg.window * (1 - cfg.window_tolerance), cfg.window * (1 + cfg.window_tolerance)
+    typical = float(np.median(counts))
+    if not lo <= typical <= hi:
+        rate_hz = 1 / float(np.median(dt))
+        raise RawLogError(
+            paths["IMU"],
+            f"about {typical:.0f} IMU samples per DVL interval ({rate_hz:.4g} Hz IMU, "
+            f"{1 / float(np.median(np.diff(t_dvl))):.4g} Hz DVL) but window="
+            f"{cfg.window} +- {cfg.window_tolerance:.0%}",
+        )
+    off = (counts < lo) | (counts > hi)
+    if off.any():
+        k = int(np.argmax(off)) + 1
+        raise RawLogError(
+            paths["DVL"],
+            f"interval ({t_dvl[k - 1]:.6g}, {t_dvl[k]:.6g}] s of "
+            f"{t_dvl[k] - t_dvl[k - 1]:.6g} s holds {counts[k - 1]} IMU samples, "
+            f"expected window={cfg.window} +- {cfg.window_tolerance:.0%} "
+            "(a DVL dropout or a doubled epoch?)",
+            k + 2,
+        )
+
+
+def _check_yaw_rate(imu_path: Path, table: pd.DataFrame, cfg: IngestConfig) -> None:
+    """Raise RawLogError when the gyro z rate and the GT yaw rate differ by a unit factor (deg/s)."""
+    t = table["t_s"].to_numpy()
+    yaw_rate = np.diff(np.unwrap(table["gt_yaw"].to_numpy())) / np.diff(t)
+    rms_yaw = float(np.sqrt(np.mean(yaw_rate**2))) if len(yaw_rate) else 0.0
+    if rms_yaw < cfg.min_yaw_rate_radps:
+        return
+    gyro_z = imu_window_array(table, cfg.window)[1:, :, 5].mean(axis=1)  # same intervals as yaw_rate
+    ratio = float(np.sqrt(np.mean(gyro_z**2))) / rms_yaw
+    lo, hi = cfg.gyro_yaw_ratio_range
+    if not lo <= ratio <= hi:
+        raise RawLogError(
+            imu_path,
+            f"RMS of GYRO Z is {ratio:.3g} times the RMS GT yaw rate (allowed {lo} .. {hi}); is the gyro in deg/s?",
+        )
+
+
+# ---------------------------------------------------------------- alignment
+
+
+def _align(imu: np.ndarray, dvl: np.ndarray, gt: np.ndarray, window: int) -> pd.DataFrame:
+    """Return the canonical table: DVL epochs k >= 1, GT at t_k, IMU resampled over (t_{k-1}, t_k]."""
+    t = dvl[:, 0]
+    n = len(t) - 1  # epoch 0 has no interval before it
+    frac = np.arange(1, window + 1) / window
+    tau = t[:-1, None] + frac[None, :] * np.diff(t)[:, None]  # (n, window)
+    tau[:, -1] = t[1:]  # exactly t_k, not t_k +- 1 ulp
+    windows = np.stack([np.interp(tau.ravel(), imu[:, 0], imu[:, c]) for c in range(1, 7)])  # (6, n*window)
+    windows = windows.reshape(6, n, window).transpose(1, 0, 2).reshape(n, 6 * window)  # channel-major
+
+    gt_at = np.column_stack([np.interp(t[1:], gt[:, 0], gt[:, c]) for c in range(1, 9)])
+    # Yaw jumps by 2 pi at the wrap; interpolate the unwrapped angle and wrap back to the file's range.
+    yaw = np.interp(t[1:], gt[:, 0], np.unwrap(gt[:, 9]))
+    yaw = np.mod(yaw, 2 * np.pi) if gt[:, 9].min() >= 0 else np.mod(yaw + np.pi, 2 * np.pi) - np.pi
+
+    values = np.column_stack([t[1:], dvl[1:, 1:4], gt_at, yaw, windows])
+    table = pd.DataFrame(values, columns=HEAD_COLUMNS[1:] + window_columns(window))
+    table.insert(0, "epoch", np.arange(1, n + 1, dtype=np.int64))
+    return table

@@ -1,0 +1,202 @@
+"""Raw mission folders and their CSV logs: the layout of the public Snapir logs, read into arrays.
+
+A raw folder holds missions `TrajectoryK/` with `IMU_trajectoryK.csv` (~100 Hz), `DVL_trajectoryK.csv`
+(~1 Hz) and `GT_trajectoryK.csv` (~1 Hz). Every problem raises RawLogError with a one-line message
+naming the file and, where there is one, the line.
+"""
+
+from __future__ import annotations
+
+import csv
+import difflib
+import itertools
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from stbeamsnet.errors import RawLogError
+
+IMU_COLUMNS = [
+    "Time [s]",
+    "ACC X [m/s^2]",
+    "ACC Y [m/s^2]",
+    "ACC Z [m/s^2]",
+    "GYRO X [rad/s]",
+    "GYRO Y [rad/s]",
+    "GYRO Z [rad/s]",
+]
+DVL_COLUMNS = ["Time [s]", "DVL X [m/s]", "DVL Y [m/s]", "DVL Z [m/s]"]
+GT_COLUMNS = [
+    "Time [s]",
+    "Longitude [rad]",
+    "Latitude [rad]",
+    "Altitude [m]",
+    "V North [m/s]",
+    "V East [m/s]",
+    "V Down [m/s]",
+    "Roll [rad]",
+    "Pitch [rad]",
+    "Yaw [rad]",
+]
+MISSION_RE = re.compile(r"Trajectory(\d+)")
+KINDS = ("IMU", "DVL", "GT")
+
+
+def list_missions(raw_dir: Path) -> list[tuple[str, Path]]:
+    """Return [(name, folder), ...] of the TrajectoryK folders in raw_dir, sorted by K."""
+    raw_dir = Path(raw_dir)
+    if not raw_dir.exists():
+        raise RawLogError(raw_dir, "raw folder does not exist")
+    if not raw_dir.is_dir():
+        raise RawLogError(raw_dir, "is not a folder")
+    by_k: dict[int, Path] = {}
+    for p in sorted(raw_dir.iterdir()):
+        m = MISSION_RE.fullmatch(p.name)
+        if not (m and p.is_dir()):
+            continue
+        k = int(m.group(1))
+        if k in by_k:
+            raise RawLogError(raw_dir, f"folders {by_k[k].name} and {p.name} are both trajectory {k}")
+        by_k[k] = p
+    if not by_k:
+        raise RawLogError(raw_dir, "no mission folders named TrajectoryK (K = 1, 2, ...)")
+    return [(by_k[k].name, by_k[k]) for k in sorted(by_k)]
+
+
+def mission_files(folder: Path) -> dict[str, Path]:
+    """Return {kind: path} of the three logs of a mission folder, refusing missing or misnamed files."""
+    if not folder.exists():
+        raise RawLogError(folder, "mission folder does not exist")
+    if not folder.is_dir():
+        raise RawLogError(folder, "mission path is not a folder")
+    m = MISSION_RE.fullmatch(folder.name)
+    if not m:
+        raise RawLogError(folder, "mission folder name is not TrajectoryK (K = 1, 2, ...)")
+    k = int(m.group(1))
+    names = sorted(p.name for p in folder.iterdir())
+    paths = {}
+    for kind in KINDS:
+        want = f"{kind}_trajectory{k}.csv"
+        pattern = re.compile(rf"{kind}_trajectory(\d+)\.csv", re.IGNORECASE)
+        others = [n for n in names if (hit := pattern.fullmatch(n)) and int(hit.group(1)) != k]
+        if others:
+            raise RawLogError(folder / others[0], f"file is named for another trajectory; {folder.name} expects {want}")
+        path = folder / want
+        if not path.exists():
+            near = [n for n in names if n.lower() == want.lower()]
+            hint = f" (found {near[0]}; names are case-sensitive)" if near else ""
+            raise RawLogError(path, f"file missing{hint}")
+        if not path.is_file():
+            raise RawLogError(path, "is not a file")
+        paths[kind] = path
+    return paths
+
+
+def read_csv(path: Path, columns: list[str]) -> np.ndarray:
+    """Return the file's values as float64 (rows, len(columns)), columns in the given order."""
+    header = _read_header(path, columns)
+    try:
+        # No blank-line skipping: row i of the frame is then line i + 2 of the file.
+        df = pd.read_csv(path, engine="c", header=0, names=header, skip_blank_lines=False, encoding="utf-8-sig")
+    except pd.errors.ParserError as err:
+        m = re.search(r"Expected (\d+) fields in line (\d+), saw (\d+)", str(err))
+        if m:
+            raise RawLogError(path, f"{m.group(3)} fields, the header has {m.group(1)}", int(m.group(2))) from None
+        raise RawLogError(path, f"unreadable CSV: {err}") from None
+    except UnicodeDecodeError as err:
+        raise RawLogError(path, f"not UTF-8 text ({err.reason} at byte {err.start})") from None
+    if len(df) == 0:
+        raise RawLogError(path, "header only, no data rows")
+
+    bad = np.zeros(len(df), dtype=bool)
+    for name in header:
+        if not pd.api.types.is_numeric_dtype(df[name]):
+            coerced = pd.to_numeric(df[name], errors="coerce")
+            bad |= (coerced.isna() & df[name].notna()).to_numpy()
+            df[name] = coerced
+    values = df[columns].to_numpy(np.float64)
+    bad |= ~np.isfinite(values).all(axis=1)
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise RawLogError(path, _diagnose(_line_text(path, row + 2), header), row + 2)
+
+    t = values[:, 0]
+    dt = np.diff(t)
+    if (dt <= 0).any():
+        i = int(np.argmax(dt <= 0)) + 1
+        what = "duplicates" if dt[i - 1] == 0 else "is before"
+        raise RawLogError(
+            path, f"time {t[i]:.10g} s {what} the previous row's {t[i - 1]:.10g} s; timestamps must increase", i + 2
+        )
+    return values
+
+
+def _read_header(path: Path, columns: list[str]) -> list[str]:
+    """Return the header's column names, refusing an empty file and a missing, misspelt or extra column."""
+    if not path.is_file():
+        raise RawLogError(path, "file missing")
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as f:
+            first = f.readline()
+    except UnicodeDecodeError as err:
+        raise RawLogError(path, f"not UTF-8 text ({err.reason} at byte {err.start})") from None
+    if first == "":
+        raise RawLogError(path, "empty file (no header line)")
+    if not first.strip():
+        raise RawLogError(path, "empty line where the header should be", 1)
+    header = [name.strip() for name in next(csv.reader([first]))]
+    if all(_is_number(name) for name in header):
+        raise RawLogError(path, f"no header, the first line is data; expected {','.join(columns)}", 1)
+    seen = set()
+    for name in header:
+        if name in seen:
+            raise RawLogError(path, f"column '{name}' appears twice", 1)
+        seen.add(name)
+    for name in columns:
+        if name not in seen:
+            near = difflib.get_close_matches(name, [h for h in header if h not in columns], n=1, cutoff=0.6)
+            hint = f" (found '{near[0]}')" if near else ""
+            raise RawLogError(path, f"missing column '{name}'{hint}", 1)
+    extra = [name for name in header if name not in columns]
+    if extra:
+        raise RawLogError(path, f"unexpected column '{extra[0]}'; expected exactly {','.join(columns)}", 1)
+    return header
+
+
+def _line_text(path: Path, line: int) -> str:
+    """Return line `line` (1-based) of a text file without its line ending."""
+    with open(path, encoding="utf-8-sig", newline=None) as f:
+        text = next(itertools.islice(f, line - 1, None), "")
+    return text.rstrip("\r\n")
+
+
+def _diagnose(text: str, header: list[str]) -> str:
+    """Return what is wrong with a data line that did not parse to finite numbers."""
+    if not text.strip():
+        return "empty line"
+    fields = next(csv.reader([text]))
+    if len(fields) < len(header):
+        return f"truncated line: {len(fields)} of {len(header)} fields"
+    for name, field in zip(header, fields):
+        s = field.strip()
+        if s == "":
+            return f"empty cell in column '{name}'"
+        if not _is_number(s):
+            return f"non-numeric value '{s}' in column '{name}'"
+        if math.isnan(float(s)):
+            return f"NaN in column '{name}'"
+        if math.isinf(float(s)):
+            return f"infinite value '{s}' in column '{name}'"
+    return "row does not parse to finite numbers"
+
+
+def _is_number(s: str) -> bool:
+    """Return whether s reads as a plain decimal number (inf and nan included)."""
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return "_" not in s  # Python accepts 1_000, CSV readers do not

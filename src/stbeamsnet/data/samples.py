@@ -1,0 +1,46 @@
+"""The samples' arrays: what the dataset stage writes and every later stage reads (`samples.npz`).
+
+One entry per DVL epoch k with n predecessors: the IMU window (N, L, 6), the n past measured DVL vectors
+(N, n, 3) and their clean versions (scoring only), the clean target (N, 3), the GT attitude (scoring
+only), the mission, epoch, time, DVL interval and whether k is an outage epoch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stbeamsnet.errors import InputError
+
+ARRAYS = ("imu", "dvl_past", "dvl_past_clean", "target", "attitude", "mission", "epoch", "t_s", "dt_s", "is_outage")
+
+
+def concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Return the samples of several missions stacked in mission order."""
+    return {name: np.concatenate([p[name] for p in parts]) for name in ARRAYS}
+
+
+def select(samples: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, np.ndarray]:
+    """Return the samples where `mask` is True."""
+    return {name: values[mask] for name, values in samples.items()}
+
+
+def training_mask(samples: dict[str, np.ndarray], missions, train_on: str) -> np.ndarray:
+    """Return True for the samples of `missions` that a model may learn from."""
+    mask = np.isin(samples["mission"], list(missions))
+    return mask & samples["is_outage"] if train_on == "outage" else mask
+
+
+def save(samples: dict[str, np.ndarray], path) -> None:
+    """Write the samples to one .npz file."""
+    np.savez(path, **samples)
+
+
+def load(path) -> dict[str, np.ndarray]:
+    """Return the samples of an .npz file written by `save`."""
+    with np.load(path, allow_pickle=False) as f:
+        missing = [name for name in ARRAYS if name not in f.files]
+        if missing:
+            raise InputError(
+                f"{path}: no {missing[0]} array, written by an older dataset stage; rerun it (dvc repro dataset)"
+            )
+        return {name: f[name] for name in ARRAYS}

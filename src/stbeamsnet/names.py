@@ -1,0 +1,36 @@
+"""The methods' names, labels and columns: the one registry every table, metric and figure reads.
+
+A predictions table has `mission, t_s, vx_true, vy_true, vz_true`, then `<method>_vx, _vy, _vz` for
+every method; the methods of a table are found from its columns, so a forecaster added to
+`evaluation.baselines` appears in the predictions, the metrics and the report without more code.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+
+MODEL = "st_beamsnet"  # the network
+MA = "ma"  # the paper's reference: the moving average of the n past vectors
+ORACLE = "oracle"  # the noise floor, not a competitor
+AXES = ("vx", "vy", "vz")
+LABELS = {MODEL: "ST-BeamsNet", MA: "MA", ORACLE: "oracle"}
+
+
+def label(method: str) -> str:
+    """Return a method's display name."""
+    return LABELS.get(method, method)
+
+
+def true_columns() -> list[str]:
+    """Return the columns of the true velocity: vx_true, vy_true, vz_true."""
+    return [f"{a}_true" for a in AXES]
+
+
+def columns(method: str) -> list[str]:
+    """Return the columns of a method's forecast: <method>_vx, _vy, _vz."""
+    return [f"{method}_{a}" for a in AXES]
+
+
+def methods_of(table: pd.DataFrame) -> list[str]:
+    """Return the method names of a forecast table, in column order."""
+    return [c[:-3] for c in table.columns if c.endswith("_vx") and c != "vx_true"]

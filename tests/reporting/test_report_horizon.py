@@ -1,0 +1,160 @@
+"""The report's noise floor, long-outage and cost sections, from outputs written the way the pipeline writes them."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from test_report import FOLDS, make_inputs, md_tables
+
+from stbeamsnet.evaluation.evaluate import evaluate_horizon, summarise
+from stbeamsnet.evaluation.forecasts import table_metrics
+from stbeamsnet.io import write_json
+from stbeamsnet.reporting.inputs import ReportPaths, read_inputs
+from stbeamsnet.reporting.numbers import fmt, gain
+from stbeamsnet.reporting.report import write_report
+
+STEPS = 30
+GROWTH = {"st_beamsnet": 0.004, "ma": 0.006, "oracle": 0.0}  # speed error added per step [m/s]
+
+
+def add_oracle(root: Path) -> dict:
+    """Add an oracle (truth + 0.02 m/s noise) to every prediction file; rewrite metrics.json; return it."""
+    tables = {}
+    for i, fold in enumerate(FOLDS):
+        path = root / "reports/predictions" / f"{fold}.csv"
+        t = pd.read_csv(path)
+        rng = np.random.default_rng(10 + i)
+        for a in ("vx", "vy", "vz"):
+            t[f"oracle_{a}"] = t[f"{a}_true"] + rng.normal(scale=0.02, size=len(t))
+        t.to_csv(path, index=False, float_format="%.6f")
+        tables[fold] = pd.read_csv(path)
+    metrics = summarise({f: table_metrics(t) for f, t in tables.items()}, list(tables.values()))
+    write_json(root / "reports/metrics.json", metrics)
+    return metrics
+
+
+def write_horizon(root: Path, nav_frame: bool) -> dict:
+    """Write each fold's long-outage forecasts (two outages of STEPS epochs) and horizon.json; return it."""
+    folder = root / "reports/horizon"
+    folder.mkdir(parents=True, exist_ok=True)
+    for i, fold in enumerate(FOLDS):
+        rng = np.random.default_rng(i)
+        n = 2 * STEPS
+        step = np.tile(np.arange(1, STEPS + 1), 2)
+        table = {
+            "mission": [fold] * n,
+            "outage": np.repeat([0, 1], STEPS),
+            "step": step,
+            "t_s": np.arange(n) + 1.0,
+            "dt_s": np.full(n, 1.0),
+            "gt_roll": np.zeros(n),
+            "gt_pitch": np.zeros(n),
+            "gt_yaw": rng.uniform(-3, 3, n),
+            "vx_true": np.full(n, 1.5),
+            "vy_true": np.zeros(n),
+            "vz_true": np.zeros(n),
+        }
+        for m, growth in GROWTH.items():
+            table.update(
+                {
+                    f"{m}_vx": 1.5 + growth * step + rng.normal(scale=0.02, size=n),
+                    f"{m}_vy": rng.normal(scale=0.02, size=n),
+                    f"{m}_vz": np.zeros(n),
+                }
+            )
+        pd.DataFrame(table).to_csv(folder / f"{fold}.csv", index=False, float_format="%.6f")
+    return evaluate_horizon(folder, list(FOLDS), root / "reports/horizon.json", nav_frame=nav_frame)
+
+
+def run_report(root: Path) -> ReportPaths:
+    inputs = read_inputs(
+        root / "reports/metrics.json",
+        root / "reports/predictions",
+        root / "data/dataset",
+        root / "reports/tuning",
+        root / "reports/figures",
+        root / "reports/calibration.json",
+        params={"profile_name": "tiny", "seed": 42},
+        horizon_path=root / "reports/horizon.json",
+    )
+    paths = ReportPaths.under(root / "reports", root / "reports/figures")
+    write_report(inputs, paths)
+    return paths
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    root = make_inputs(tmp_path_factory.mktemp("horizon"))
+    metrics = add_oracle(root)
+    horizon = write_horizon(root, nav_frame=True)
+    paths = run_report(root)
+    return root, paths, metrics, horizon, paths.markdown.read_text()
+
+
+def test_noise_floor_gives_each_rmse_as_a_multiple_of_the_oracles(report):
+    _, paths, metrics, _, md = report
+    o = metrics["overall"]
+    (rows,) = md_tables(md)["Noise floor: how much is left to gain"]
+    names = {"ST-BeamsNet": "st_beamsnet", "MA": "ma", "last": "last", "zeta": "zeta", "oracle": "oracle"}
+    assert [r["method"] for r in rows] == list(names)
+    for row in rows:
+        m = names[row["method"]]
+        assert row["RMSE [m/s]"] == f"{o[m]['rmse']:.4f}"
+        assert row["x oracle"] == f"{o[m]['rmse'] / o['oracle']['rmse']:.2f}"
+        assert row["vs MA [%]"] == fmt(gain(o[m]["rmse"], o["ma"]["rmse"], False), 1)
+    assert o["st_beamsnet"]["rmse"] / o["oracle"]["rmse"] > 1  # the floor is below every method here
+    assert f"Noise floor (oracle): RMSE {o['oracle']['rmse']:.4f} m/s" in md
+    # The oracle is the floor, not a competitor: the best real method is in bold, the oracle never.
+    line = next(line for line in md.splitlines() if line.startswith("| RMSE [m/s]"))
+    assert f"**{o['st_beamsnet']['rmse']:.4f}**" in line and f"**{o['oracle']['rmse']:.4f}**" not in line
+    comparison = json.loads(paths.comparison.read_text())
+    assert comparison["rmse_over_oracle"]["ma"] == pytest.approx(o["ma"]["rmse"] / o["oracle"]["rmse"])
+    assert "oracle" not in comparison["rmse_over_oracle"]
+
+
+def test_horizon_table_and_figure_agree_with_horizon_json(report):
+    root, paths, _, horizon, md = report
+    (rows,) = md_tables(md)["Longer outages: error against the outage horizon"]
+    assert [r["step"] for r in rows] == [str(s) for s in range(1, STEPS + 1)]
+    for i, row in enumerate(rows):
+        for label, m in (("ST-BeamsNet", "st_beamsnet"), ("MA", "ma"), ("oracle", "oracle")):
+            assert row[f"{label} RMSE [m/s]"] == f"{horizon['methods'][m]['rmse'][i]:.4f}"
+    # The error grows with the horizon for the forecasters and stays at the floor for the oracle.
+    assert horizon["methods"]["ma"]["rmse"][-1] > 5 * horizon["methods"]["ma"]["rmse"][0]
+    assert horizon["methods"]["oracle"]["rmse"][-1] < 0.05 and horizon["outages"] == 4
+    assert paths.horizon_figure.exists() and "](figures/horizon_rmse.png)" in md
+    csv = pd.read_csv(paths.plots / "horizon_rmse.csv")
+    np.testing.assert_allclose(csv["ma"], horizon["methods"]["ma"]["rmse"], atol=1e-6)
+    assert csv["horizon_s"].tolist() == list(range(1, STEPS + 1))
+
+
+def test_cost_table_gives_distance_and_position_errors_at_outage_lengths(report):
+    _, paths, _, horizon, md = report
+    (rows,) = md_tables(md)["What the error costs: distance through an outage"]
+    assert [r["outage length [s]"] for r in rows] == ["1", "2", "5", "10", "15", "20", "30"]
+    for row in rows:
+        i = int(row["outage length [s]"]) - 1
+        for label, m in (("ST-BeamsNet", "st_beamsnet"), ("MA", "ma")):
+            assert row[f"{label} distance [m]"] == f"{horizon['methods'][m]['distance_rms_m'][i]:.2f}"
+            assert row[f"{label} position [m]"] == f"{horizon['methods'][m]['position_rms_m'][i]:.2f}"
+    # MA's speed error grows 0.006 m/s per step: after 30 s it has lost about 0.006 * 30 * 31 / 2 = 2.8 m.
+    assert horizon["methods"]["ma"]["distance_rms_m"][-1] == pytest.approx(0.006 * 30 * 31 / 2, rel=0.05)
+    assert paths.distance_figure.exists() and "](figures/outage_distance.png)" in md
+    comparison = json.loads(paths.comparison.read_text())
+    assert comparison["longest_outage"]["length_s"] == STEPS
+    assert comparison["longest_outage"]["ma"]["distance_rms_m"] == horizon["methods"]["ma"]["distance_rms_m"][-1]
+
+
+def test_real_logs_get_no_position_error_and_no_horizon_is_said(tmp_path):
+    root = make_inputs(tmp_path)
+    add_oracle(root)
+    write_horizon(root, nav_frame=False)
+    md = run_report(root).markdown.read_text()
+    (rows,) = md_tables(md)["What the error costs: distance through an outage"]
+    assert not any("position" in k for k in rows[0]) and "no navigation-frame position error" in md
+    (root / "reports/horizon.json").unlink()
+    md = run_report(root).markdown.read_text()
+    assert "No long-outage evaluation (`reports/horizon.json`)" in md
+    assert "Noise floor: how much is left to gain" in md
