@@ -75,47 +75,96 @@ stages:
       - ${paths.split}
 
   train:
-    foreach: ${split.test_missions}
-    do:
-      cmd: python -m pipeline.train ${CFG} train.fold=${item}
-      deps:
-        - ${paths.dataset}
-        - ${paths.split}
-        - pipeline/train.py
-        - src/stbeamsnet/data
-        - src/stbeamsnet/model
-        - src/stbeamsnet/evaluation
-        - src/stbeamsnet/frames.py
-        - src/stbeamsnet/names.py
-        - src/stbeamsnet/plots.py
-        - src/stbeamsnet/tracking.py
-        - src/stbeamsnet/__init__.py
-        - src/stbeamsnet/config.py
-        - src/stbeamsnet/errors.py
-        - src/stbeamsnet/io.py
-        - pipeline/__init__.py
-      params:
-        - seed
-        - model
-        - train.lr
-        - train.batch_size
-        - train.max_epochs
-        - train.patience
-        - train.target
-        - dataset.train_on
-        - horizon
-      outs:
-        - ${paths.models}/${item}:   # best.ckpt, last.ckpt and model.ts (the onboard export)
-            persist: true   # an interrupted fold resumes from its last checkpoint (train.resume)
-        - ${paths.predictions}/${item}.csv
-        - ${paths.horizon}/${item}.csv
-        - ${paths.fold_metrics}/${item}.json:
-            cache: false
+    matrix:
+      fold: ${split.test_missions}
+      seed: ${train.seeds}
+    cmd: python -m pipeline.train ${CFG} train.fold=${item.fold} train.seeds=[${item.seed}]
+    deps:
+      - ${paths.dataset}
+      - ${paths.split}
+      - pipeline/train.py
+      - src/stbeamsnet/data
+      - src/stbeamsnet/model
+      - src/stbeamsnet/evaluation
+      - src/stbeamsnet/frames.py
+      - src/stbeamsnet/names.py
+      - src/stbeamsnet/plots.py
+      - src/stbeamsnet/tracking.py
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
+    params:
+      - model
+      - train.lr
+      - train.batch_size
+      - train.max_epochs
+      - train.patience
+      - train.target
+      - train.fresh_noise
+      - train.imu_intervals
+      - train.optimizer
+      - train.weight_decay
+      - train.schedule
+      - seed                  # the test noise draws
+      - evaluate.noise_draws
+      - dataset.train_on
+      - dataset.noise
+      - ingest.window
+      - horizon
+      - train.threads         # the summation order, so the last bits
+    outs:
+      - ${paths.models}/${item.fold}/seed${item.seed}:   # best.ckpt, last.ckpt and model.ts (the onboard export)
+          persist: true   # an interrupted entry resumes from its last checkpoint (train.resume)
+      - ${paths.forecasts}/${item.fold}/seed${item.seed}.csv
+      - ${paths.horizon}/${item.fold}/seed${item.seed}.csv
+      - ${paths.fold_metrics}/${item.fold}/seed${item.seed}.json:
+          cache: false
+
+  train_paper:            # "ST-BeamsNet (paper setup)": Table 1 and the paper's protocol, beside the configured model
+    matrix:
+      fold: ${split.test_missions}
+      seed: ${paper_setup.seeds}
+    cmd: python -m pipeline.train ${CFG} train.fold=${item.fold} train.seeds=[${item.seed}] train.setup=paper
+    deps:
+      - ${paths.dataset}
+      - ${paths.split}
+      - pipeline/train.py
+      - src/stbeamsnet/data
+      - src/stbeamsnet/model
+      - src/stbeamsnet/evaluation
+      - src/stbeamsnet/frames.py
+      - src/stbeamsnet/names.py
+      - src/stbeamsnet/plots.py
+      - src/stbeamsnet/tracking.py
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
+    params:
+      - paper_setup.model
+      - paper_setup.train
+      - seed                  # the test noise draws
+      - evaluate.noise_draws
+      - dataset.train_on
+      - dataset.noise
+      - ingest.window
+      - horizon
+      - train.threads         # the summation order, so the last bits
+    outs:
+      - ${paths.models}/${item.fold}/paper_seed${item.seed}:   # best.ckpt, last.ckpt and model.ts (the onboard export)
+          persist: true   # an interrupted entry resumes from its last checkpoint (train.resume)
+      - ${paths.forecasts}/${item.fold}/paper_seed${item.seed}.csv
+      - ${paths.horizon}/${item.fold}/paper_seed${item.seed}.csv
+      - ${paths.fold_metrics}/${item.fold}/paper_seed${item.seed}.json:
+          cache: false
 
   evaluate:
     cmd: python -m pipeline.evaluate ${CFG}
     deps:
-      - ${paths.predictions}
+      - ${paths.forecasts}
       - ${paths.horizon}
       - pipeline/evaluate.py
       - src/stbeamsnet/data
@@ -130,10 +179,15 @@ stages:
       - src/stbeamsnet/io.py
       - pipeline/__init__.py
     params:
+      - seed                  # the bootstrap's resamples
+      - evaluate
       - split.test_missions
+      - train.seeds
+      - paper_setup.seeds
       - data.raw_dir          # simulated missions (raw_dir = paths.simulated) add the navigation-frame error
       - paths.simulated
     outs:
+      - ${paths.predictions}
       - ${paths.horizon_metrics}:
           cache: false
     metrics:
@@ -145,7 +199,7 @@ stages:
     deps:
       - ${paths.dataset}
       - ${paths.split}
-      - ${paths.fold_metrics}/${tune.fold}.json
+      - ${paths.fold_metrics}/${tune.fold}   # the configured model of the first seed and MA, to compare
       - pipeline/tune.py
       - src/stbeamsnet/tuning
       - src/stbeamsnet/data
@@ -164,12 +218,22 @@ stages:
       - seed
       - tune
       - model
+      - train.seeds
       - train.lr
       - train.batch_size
       - train.max_epochs
       - train.patience
       - train.target
+      - train.fresh_noise
+      - train.imu_intervals
+      - train.optimizer
+      - train.weight_decay
+      - train.schedule
+      - train.threads
       - dataset.train_on
+      - dataset.noise
+      - evaluate.noise_draws
+      - ingest.window
     outs:
       - ${paths.tuning}/study.db:
           persist: true   # the study survives `dvc repro`: a rerun continues it
@@ -235,6 +299,8 @@ stages:
           cache: false
     plots:
       - ${paths.figures}/error_density.png:
+          cache: false
+      - ${paths.figures}/fold_improvement.png:
           cache: false
       - ${paths.figures}/horizon_rmse.png:
           cache: false

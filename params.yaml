@@ -9,6 +9,7 @@ paths:
   dataset: data/dataset
   split: data/split
   models: models
+  forecasts: reports/forecasts
   predictions: reports/predictions
   metrics: reports/metrics.json
   fold_metrics: reports/fold_metrics
@@ -38,6 +39,7 @@ ingest:
   min_yaw_rate_radps: 0.005
 dataset:
   n_past: 3
+  imu_intervals: 3
   train_on: all
   noise:
     theta_deg: 20.0
@@ -72,6 +74,11 @@ model:
   k: 3
 train:
   fold: all
+  seeds:
+  - 42
+  - 43
+  - 44
+  setup: configured
   lr: 0.001
   batch_size: 64
   max_epochs: 12
@@ -79,6 +86,38 @@ train:
   threads: 2
   resume: true
   target: residual
+  fresh_noise: true
+  imu_intervals: 3
+  optimizer: adamw
+  weight_decay: 0.01
+  schedule: onecycle
+paper_setup:
+  seeds:
+  - 42
+  model:
+    alpha: 2
+    beta: 1
+    gamma: 1
+    D: 128
+    h: 8
+    ffe: 256
+    b: 2
+    k: 3
+  train:
+    lr: 0.001
+    batch_size: 64
+    max_epochs: 12
+    patience: 4
+    target: residual
+    fresh_noise: false
+    imu_intervals: 1
+    optimizer: adam
+    weight_decay: 0.0
+    schedule: constant
+evaluate:
+  noise_draws: 5
+  bootstrap: 2000
+  block_epochs: 10
 mlflow:
   tracking_uri: null
   experiment: st-beamsnet

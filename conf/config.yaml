@@ -18,7 +18,8 @@ paths:
   dataset: data/dataset
   split: data/split
   models: models
-  predictions: reports/predictions
+  forecasts: reports/forecasts          # <fold>/seed<seed>.csv: a train entry's forecasts under every noise draw
+  predictions: reports/predictions      # <fold>.csv: the paper's protocol (draw 0), every method (evaluate)
   metrics: reports/metrics.json
   fold_metrics: reports/fold_metrics
   horizon: reports/horizon              # <fold>.csv: forecasts of each test mission under long outages
@@ -46,6 +47,7 @@ ingest:                   # every threshold passes the nine real Snapir logs
 
 dataset:
   n_past: 3               # n previous measured DVL vectors fed to every method
+  imu_intervals: 3        # DVL intervals of IMU each sample holds (a model uses the newest train.imu_intervals)
   train_on: all           # all: every epoch with n measured predecessors; outage: only outage epochs
   noise:                  # unit-under-test DVL error, applied per beam (paper, Sec. Dataset)
     theta_deg: 20.0       # beam tilt of the "x" configuration
@@ -76,14 +78,32 @@ model:                    # Table 1
   k: 3
 
 train:
-  fold: all               # a test mission, or all (Hydra sweeps); DVC runs one stage per fold
-  lr: 0.001
+  fold: all               # a test mission, or all (Hydra sweeps); DVC runs one stage per fold x seed
+  seeds: [42, 43, 44]     # a model per seed; st_beamsnet_ens is the mean of their forecasts
+  setup: configured       # configured: model.* and train.*; paper: paper_setup.* (the train_paper stages)
+  lr: 0.001               # peak learning rate
   batch_size: 64
   max_epochs: 12          # the default run fits its 20-minute budget; profile=paper trains longer
   patience: 4             # early stopping on the validation loss
   threads: 2
   resume: true            # continue an interrupted fold from its last checkpoint
   target: residual        # what the network regresses: residual (v - MA of the past) or velocity
+  fresh_noise: true       # a fresh DVL noise draw on the fit samples' past vectors every epoch
+  imu_intervals: 3        # DVL intervals of IMU the network sees, the newest ones (the paper: 1)
+  optimizer: adamw        # adam | adamw
+  weight_decay: 0.01
+  schedule: onecycle      # constant | onecycle | cosine, over max_epochs
+
+paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
+  seeds: [42]
+  model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3}   # Table 1
+  train: {lr: 0.001, batch_size: 64, max_epochs: 12, patience: 4, target: residual, fresh_noise: false,
+          imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant}
+
+evaluate:
+  noise_draws: 5          # test DVL noise realisations per outage epoch; draw 0 is the dataset's (the paper's protocol)
+  bootstrap: 2000         # cluster-bootstrap resamples of every confidence interval
+  block_epochs: 10        # a fold's CIs resample blocks of this many consecutive outage epochs
 
 mlflow:
   tracking_uri: null      # null: sqlite:///<repo>/mlflow.db

@@ -1,25 +1,38 @@
-"""DVC stage `evaluate`: reports/metrics.json from every fold's predictions and reports/horizon.json from
-their long-outage forecasts, logged to the parent run."""
+"""DVC stage `evaluate`: reports/metrics.json (with the CIs and tests) and each fold's predictions table from
+every fold x seed's forecasts, reports/horizon.json from their long-outage forecasts, logged to the parent run."""
 
 from pathlib import Path
 
 import hydra
 
 from stbeamsnet import tracking
-from stbeamsnet.config import plain, simulated_missions
+from stbeamsnet.config import plain, simulated_missions, to_dataclass
 from stbeamsnet.errors import one_line_errors
-from stbeamsnet.evaluation.evaluate import evaluate, evaluate_horizon
+from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
-    metrics = evaluate(Path(cfg.paths.predictions), list(cfg.split.test_missions), Path(cfg.paths.metrics))
+    scoring = to_dataclass(EvaluateConfig, cfg.evaluate, "evaluate")
+    folds, seeds, paper_seeds = list(cfg.split.test_missions), list(cfg.train.seeds), list(cfg.paper_setup.seeds)
+    metrics = evaluate(
+        Path(cfg.paths.forecasts),
+        folds,
+        seeds,
+        paper_seeds,
+        scoring,
+        cfg.seed,
+        Path(cfg.paths.metrics),
+        Path(cfg.paths.predictions),
+    )
     # The navigation-frame position error is meaningful only where the GT attitude is exact.
     horizon = evaluate_horizon(
         Path(cfg.paths.horizon),
-        list(cfg.split.test_missions),
+        folds,
+        seeds,
+        paper_seeds,
         Path(cfg.paths.horizon_metrics),
         nav_frame=simulated_missions(cfg.data.raw_dir, cfg.paths.simulated),
     )
@@ -31,8 +44,12 @@ def main(cfg) -> None:
     mlflow_client.log_artifact(parent, cfg.paths.metrics)
     mlflow_client.log_artifact(parent, cfg.paths.horizon_metrics)
     mlflow_client.set_terminated(parent)
-    for method, m in metrics["overall"].items():
-        print(f"evaluate: {method:12s} rmse {m['rmse']:.4f} m/s  ({m['rmse_pct']:.2f} %)")
+    for method, m in metrics["verdict"]["overall"].items():
+        low, high = m["vs_ma_ci"]
+        print(
+            f"evaluate: {method:18s} rmse {m['rmse']:.4f} m/s, {m['vs_ma_pct']:+.1f} % vs MA "
+            f"(95 % CI {low:+.1f} .. {high:+.1f}), {m['x_oracle']:.2f} x oracle"
+        )
     print(f"evaluate: {horizon['outages']} outages of {cfg.horizon.max_s} s in {cfg.paths.horizon_metrics}")
 
 

@@ -35,7 +35,7 @@ def main(cfg) -> None:
     )
     for path in (paths.markdown, paths.html, paths.comparison):
         mlflow_client.log_artifact(parent, str(path), "report")
-    for figure in (paths.density_figure, paths.horizon_figure, paths.distance_figure):
+    for figure in (paths.density_figure, paths.improvement_figure, paths.horizon_figure, paths.distance_figure):
         if figure.exists():
             mlflow_client.log_artifact(parent, str(figure), "report/figures")
     mlflow_client.log_artifacts(parent, str(paths.traces), "report/figures/traces")

@@ -1,8 +1,10 @@
-"""DVC stage `train` (one per fold) and Hydra sweeps: `python -m pipeline.train -m model.D=32,64`.
+"""DVC stages `train` (one per fold x seed) and `train_paper` (the paper's setup), and Hydra sweeps:
+`python -m pipeline.train -m model.D=32,64`.
 
-Run by DVC, the fold's outs go to their fixed paths. In a Hydra multirun they go to the job's own
-folder under outputs/multirun/, so a sweep never touches the DVC outs. Besides the predictions, each
-fold writes its test mission's long-outage forecasts (horizon.*) and its onboard model, model.ts.
+Run by DVC, an entry's outs go to their fixed paths. In a Hydra multirun they go to the job's own folder
+under outputs/multirun/, so a sweep never touches the DVC outs, and the job evaluates its own folds.
+Each fold x seed writes its network's and the baselines' forecasts under every test noise draw, its test
+mission's long-outage forecasts (horizon) and its onboard model, model.ts.
 """
 
 from pathlib import Path
@@ -10,26 +12,39 @@ from pathlib import Path
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
+from omegaconf import OmegaConf
 
 from stbeamsnet import tracking
 from stbeamsnet.config import plain, simulated_missions, to_dataclass
+from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import load
 from stbeamsnet.data.split import read_folds, read_stats
 from stbeamsnet.errors import ConfigError, one_line_errors
-from stbeamsnet.evaluation.evaluate import evaluate, evaluate_horizon
-from stbeamsnet.evaluation.folds import FoldOutputs, Tracking, run_fold
+from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon
+from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, Tracking, run_fold
 from stbeamsnet.evaluation.horizon import HorizonConfig, check_horizon
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig
+from stbeamsnet.model.training import TrainConfig, check_train
+from stbeamsnet.names import MODEL, PAPER
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
-    model = to_dataclass(ModelConfig, cfg.model, "model")
     train = to_dataclass(TrainConfig, cfg.train, "train")
+    check_train(train)
+    paper = train.setup == "paper"
+    if paper:  # the paper's model and training settings, on this run's folds and seeds
+        model = to_dataclass(ModelConfig, cfg.paper_setup.model, "paper_setup.model")
+        settings = {**OmegaConf.to_container(cfg.train, resolve=True), **cfg.paper_setup.train}
+        train = to_dataclass(TrainConfig, settings, "paper_setup.train")
+        check_train(train)
+    else:
+        model = to_dataclass(ModelConfig, cfg.model, "model")
     horizon = to_dataclass(HorizonConfig, cfg.horizon, "horizon")
     check_horizon(horizon)
+    scoring = to_dataclass(EvaluateConfig, cfg.evaluate, "evaluate")
+    noise = to_dataclass(NoiseConfig, cfg.dataset.noise, "dataset.noise")
     if train.fold != "all" and train.fold not in cfg.split.test_missions:
         raise ConfigError(
             f"train.fold: {train.fold} is not in split.test_missions ({', '.join(cfg.split.test_missions)}) nor 'all'"
@@ -49,30 +64,40 @@ def main(cfg) -> None:
     )
     samples = load(Path(cfg.paths.dataset) / "samples.npz")
     for name in names:
-        outputs = FoldOutputs(
-            model_dir=root / cfg.paths.models / name,
-            predictions=root / cfg.paths.predictions / f"{name}.csv",
-            metrics=root / cfg.paths.fold_metrics / f"{name}.json",
-            horizon=root / cfg.paths.horizon / f"{name}.csv",
-        )
-        metrics = run_fold(
-            samples,
-            folds[name],
-            read_stats(Path(cfg.paths.split), name),
-            model,
-            train,
+        for seed in train.seeds:
+            run = FoldRun(
+                fold=folds[name],
+                seed=seed,
+                method=PAPER if paper else MODEL,
+                model=model,
+                train=train,
+                noise=noise,
+                draws=scoring.noise_draws,
+                draw_seed=cfg.seed,
+                imu_len=train.imu_intervals * cfg.ingest.window,
+                train_on=cfg.dataset.train_on,
+                horizon_s=horizon.max_s,
+            )
+            outputs = FoldOutputs.under(root, cfg.paths, name, seed, train.setup)
+            metrics = run_fold(samples, run, read_stats(Path(cfg.paths.split), name), outputs, track)
+            print(f"train {name} seed {seed}: " + ", ".join(f"{m} rmse {v['rmse']:.4f}" for m, v in metrics.items()))
+    if sweep and not paper:
+        seeds = list(train.seeds)
+        evaluate(
+            root / cfg.paths.forecasts,
+            names,
+            seeds,
+            [],
+            scoring,
             cfg.seed,
-            cfg.dataset.train_on,
-            outputs,
-            track,
-            horizon_s=horizon.max_s,
+            root / cfg.paths.metrics,
+            root / cfg.paths.predictions,
         )
-        print(f"train {name}: " + ", ".join(f"{m} rmse {v['rmse']:.4f}" for m, v in metrics.items()))
-    if sweep:
-        evaluate(root / cfg.paths.predictions, names, root / cfg.paths.metrics)
         evaluate_horizon(
             root / cfg.paths.horizon,
             names,
+            seeds,
+            [],
             root / cfg.paths.horizon_metrics,
             nav_frame=simulated_missions(cfg.data.raw_dir, cfg.paths.simulated),
         )

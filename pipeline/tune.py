@@ -15,11 +15,13 @@ import optuna
 
 from stbeamsnet import tracking
 from stbeamsnet.config import plain, to_dataclass
+from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import load
 from stbeamsnet.data.split import fold_samples, read_folds, read_stats
 from stbeamsnet.errors import one_line_errors
+from stbeamsnet.evaluation.evaluate import EvaluateConfig
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig
+from stbeamsnet.model.training import TrainConfig, check_train
 from stbeamsnet.tuning import results, runs, settings, space, trials
 from stbeamsnet.tuning.storage import ensure_default_study_file, open_storage, open_study, study_name
 
@@ -32,16 +34,23 @@ def main(cfg) -> None:
     settings.check_settings(tune)
     model = to_dataclass(ModelConfig, cfg.model, "model")
     train = to_dataclass(TrainConfig, cfg.train, "train")
+    check_train(train)
+    noise = to_dataclass(NoiseConfig, cfg.dataset.noise, "dataset.noise")
+    draws = to_dataclass(EvaluateConfig, cfg.evaluate, "evaluate").noise_draws
     fold = settings.pick_fold(read_folds(Path(cfg.paths.split)), tune.fold)
+    seed = train.seeds[0]  # trials and the held-out score train with the first seed, as its configured model did
     paths = settings.TuningPaths.under(
-        cfg.paths.tuning, cfg.paths.figures, cfg.paths.models, cfg.paths.fold_metrics, fold.name
+        cfg.paths.tuning, cfg.paths.figures, cfg.paths.models, cfg.paths.fold_metrics, fold.name, seed
     )
     if not tune.worker:
         results.check_inputs(paths, fold.name)
     storage = open_storage(tune.storage, paths.study, tune.heartbeat_s)
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
-    train_s, val_s, test_s = fold_samples(load(Path(cfg.paths.dataset) / "samples.npz"), fold, cfg.dataset.train_on)
-    objective = settings.Objective(train_s, val_s, read_stats(Path(cfg.paths.split), fold.name), model, train, cfg.seed)
+    samples = load(Path(cfg.paths.dataset) / "samples.npz")
+    imu_len = train.imu_intervals * cfg.ingest.window
+    train_s, val_s, test_s = fold_samples(samples, fold, cfg.dataset.train_on, imu_len)
+    stats = read_stats(Path(cfg.paths.split), fold.name)
+    objective = settings.Objective(train_s, val_s, stats, model, train, seed, noise, draws, cfg.seed)
     space.check_space(tune.space, model, *objective.lengths)
 
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)

@@ -9,9 +9,11 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = {"stbeamsnet": ROOT / "src", "pipeline": ROOT}
-# Settings a stage script uses in a Hydra sweep only: the train stage then writes the sweep job's metrics
-# into the job's own folder, comparing data.raw_dir with paths.simulated (under DVC, evaluate does that).
-SWEEP_ONLY = {"train": {"paths.metrics", "paths.horizon_metrics", "data.raw_dir", "paths.simulated"}}
+# Settings a stage script uses in a Hydra sweep only: pipeline.train then evaluates the sweep job's folds into
+# the job's own folder, comparing data.raw_dir with paths.simulated (under DVC, the evaluate stage does that).
+SWEEP_ONLY = {
+    "pipeline.train": {"paths.metrics", "paths.horizon_metrics", "paths.predictions", "data.raw_dir", "paths.simulated"}
+}
 
 
 def module_file(name: str) -> Path | None:
@@ -118,7 +120,7 @@ def missing_deps(root_stages: dict[str, dict], params: dict) -> list[str]:
             if not covered(rel, deps):
                 problems.append(f"{name}: {rel}")
         tracked = stage.get("params") or []
-        for setting in sorted(read_settings(module_file(entry)) - SWEEP_ONLY.get(name, set())):
+        for setting in sorted(read_settings(module_file(entry)) - SWEEP_ONLY.get(entry, set())):
             value = resolve("${" + setting + "}", params)
             # Covered: a file it reads (a dep), a folder it writes (an out, or a dep's folder), or a value it
             # only compares (a param).

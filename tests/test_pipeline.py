@@ -61,23 +61,24 @@ def tiny(tmp_path_factory):
 def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     project, log = tiny
     params = yaml.safe_load((project / "params.yaml").read_text())
-    folds = params["split"]["test_missions"]
-    for stage in [
-        "simulate",
-        "ingest",
-        "dataset",
-        "split",
-        *[f"train@{f}" for f in folds],
-        "evaluate",
-        "tune",
-        "report",
-    ]:
+    folds, seeds = params["split"]["test_missions"], params["train"]["seeds"]
+    paper_seeds = params["paper_setup"]["seeds"]
+    entries = [f"train@{f}-{s}" for f in folds for s in seeds] + [
+        f"train_paper@{f}-{s}" for f in folds for s in paper_seeds
+    ]
+    for stage in ["simulate", "ingest", "dataset", "split", *entries, "evaluate", "tune", "report"]:
         assert f"Running stage '{stage}'" in log
     assert "GPU available" in log and "litlogger" not in log  # Lightning's own lines, less its advert
     metrics = json.loads((project / "reports/metrics.json").read_text())
     assert sorted(metrics["folds"]) == sorted(folds)
-    methods = {"st_beamsnet", *BASELINES, "oracle"}
-    assert set(metrics["overall"]) == methods
+    methods = {"st_beamsnet", "st_beamsnet_ens", "st_beamsnet_paper", *BASELINES, "oracle"}
+    assert (
+        set(metrics["overall"])
+        == methods
+        == set(metrics["verdict"]["overall"])
+        == set(metrics["paper_protocol"]["overall"])
+    )
+    assert len(metrics["verdict"]["overall"]["st_beamsnet"]["per_seed_rmse"]) == len(seeds)
     horizon = json.loads((project / "reports/horizon.json").read_text())
     assert horizon["steps"] == list(range(1, params["horizon"]["max_s"] + 1)) and horizon["nav_frame"]
     assert set(horizon["methods"]) == methods and sorted(horizon["folds"]) == sorted(folds)
@@ -94,10 +95,14 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
         assert set(table["mission"]) == {fold}
         samples_per_mission = int(params["simulate"]["duration_s"]) // params["outage"]["period_s"]
         assert abs(len(table) - samples_per_mission) <= 1
-        assert (project / "models" / fold / "best.ckpt").exists()
-        assert (project / "models" / fold / "model.ts").exists()
-        long = pd.read_csv(project / "reports/horizon" / f"{fold}.csv")
-        assert set(long["mission"]) == {fold} and long["step"].max() == params["horizon"]["max_s"]
+        for name in [f"seed{s}" for s in seeds] + [f"paper_seed{s}" for s in paper_seeds]:
+            assert (project / "models" / fold / name / "best.ckpt").exists()
+            assert (project / "models" / fold / name / "model.ts").exists()
+            drawn = pd.read_csv(project / "reports/forecasts" / fold / f"{name}.csv")
+            assert sorted(set(drawn["draw"])) == list(range(params["evaluate"]["noise_draws"]))
+            assert len(drawn) == len(table) * params["evaluate"]["noise_draws"]
+            long = pd.read_csv(project / "reports/horizon" / fold / f"{name}.csv")
+            assert set(long["mission"]) == {fold} and long["step"].max() == params["horizon"]["max_s"]
     shown = dvc(project, "metrics", "show")
     assert "overall.ma.rmse" in shown or "ma.rmse" in shown
 
@@ -118,7 +123,7 @@ def test_noise_change_reruns_dataset_and_split_only(tiny):
     assert ran == ["dataset", "split"]
 
 
-def test_mlflow_has_a_parent_with_one_child_per_fold(tiny):
+def test_mlflow_has_a_parent_with_one_child_per_fold_and_seed(tiny):
     project, _ = tiny
     params = yaml.safe_load((project / "params.yaml").read_text())
     with sqlite3.connect(project / "mlflow.db") as db:
@@ -130,7 +135,10 @@ def test_mlflow_has_a_parent_with_one_child_per_fold(tiny):
         ).fetchall()
         epochs = db.execute("select count(*) from metrics where key = 'val_loss'").fetchone()[0]
     assert len(parents) == 1
-    assert [c[0] for c in children] == [parents[0][0]] * len(params["split"]["test_missions"])
+    entries = len(params["split"]["test_missions"]) * (
+        len(params["train"]["seeds"]) + len(params["paper_setup"]["seeds"])
+    )
+    assert [c[0] for c in children] == [parents[0][0]] * entries  # a child per fold x seed, in one parent
     assert epochs >= len(params["split"]["test_missions"])
 
 
@@ -147,7 +155,15 @@ def test_real_logs_run_end_to_end_through_the_documented_dvc_exp_run(tmp_path):
     project = make_project(tmp_path / "project", [])
     # README's command; -S recomposes params.yaml from conf/, so the profile is named with it.
     log = dvc(project, "exp", "run", "-S", "profile=tiny", "-S", f"data.raw_dir={raw}")
-    for stage in ("simulate", "ingest", "train@Trajectory3", "evaluate", "tune", "report"):
+    for stage in (
+        "simulate",
+        "ingest",
+        "train@Trajectory3-42",
+        "train_paper@Trajectory3-42",
+        "evaluate",
+        "tune",
+        "report",
+    ):
         assert f"Running stage '{stage}'" in log
     params = yaml.safe_load((project / "params.yaml").read_text())
     assert params["profile_name"] == "tiny" and params["data"]["raw_dir"] == str(raw)
@@ -184,7 +200,7 @@ def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tm
             stdout=out,
             stderr=subprocess.STDOUT,
         )
-    ckpt = project / "models" / "Trajectory1" / "last.ckpt"
+    ckpt = project / "models" / "Trajectory1" / "seed42" / "last.ckpt"
     deadline = time.time() + 120
     while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
@@ -193,9 +209,9 @@ def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tm
     proc.wait(timeout=60)
     assert proc.returncode != 0 and not (project / "reports" / "metrics.json").exists(), output.read_text()[-3000:]
     status = dvc(project, "status")
-    assert "train@Trajectory1" in status  # DVC does not take the killed fold as done
+    assert "train@Trajectory1-42" in status  # DVC does not take the killed entry as done
     log = dvc(project, "repro")
-    assert "Running stage 'train@Trajectory1'" in log
+    assert "Running stage 'train@Trajectory1-42'" in log
     uninterrupted, _ = tiny
     assert (project / "reports/metrics.json").read_text() == (uninterrupted / "reports/metrics.json").read_text()
 
@@ -251,7 +267,7 @@ def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp
     import optuna
 
     project = make_project(tmp_path, ["profile=tiny", "tune.n_trials=4"])
-    dvc(project, "repro", "train@Trajectory1")
+    dvc(project, "repro", "train@Trajectory1-42")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "dvc", "repro", "tune"],

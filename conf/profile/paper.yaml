@@ -5,8 +5,12 @@ simulate:
   n_missions: 9
   duration_s: 1543.0
 train:
+  seeds: [42, 43, 44, 45, 46]
   max_epochs: 100
   patience: 10
+paper_setup:
+  seeds: [42, 43, 44]
+  train: {max_epochs: 100, patience: 10}
 tune:                     # a real study around Table 1
   n_trials: 100
   max_epochs: 30

@@ -13,9 +13,16 @@ model:
   b: 1
   k: 1
 train:
+  seeds: [42, 43]
   batch_size: 32
   max_epochs: 2
   patience: 1
+paper_setup:
+  model: {D: 16, h: 2, ffe: 32, b: 1, k: 1}
+  train: {batch_size: 32, max_epochs: 2, patience: 1}
+evaluate:
+  noise_draws: 2
+  bootstrap: 200
 tune:                     # a study of seconds
   n_trials: 3
   max_epochs: 1

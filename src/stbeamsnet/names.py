@@ -9,11 +9,20 @@ from __future__ import annotations
 
 import pandas as pd
 
-MODEL = "st_beamsnet"  # the network
+MODEL = "st_beamsnet"  # the network as configured (model.*, train.*), one forecast per training seed
+ENSEMBLE = "st_beamsnet_ens"  # the mean of the seeds' forecasts
+PAPER = "st_beamsnet_paper"  # the network in the paper's setup (paper_setup.*)
 MA = "ma"  # the paper's reference: the moving average of the n past vectors
 ORACLE = "oracle"  # the noise floor, not a competitor
+NETWORKS = (MODEL, ENSEMBLE, PAPER)
 AXES = ("vx", "vy", "vz")
-LABELS = {MODEL: "ST-BeamsNet", MA: "MA", ORACLE: "oracle"}
+LABELS = {
+    MODEL: "ST-BeamsNet",
+    ENSEMBLE: "ST-BeamsNet (ensemble)",
+    PAPER: "ST-BeamsNet (paper setup)",
+    MA: "MA",
+    ORACLE: "oracle",
+}
 
 
 def label(method: str) -> str:

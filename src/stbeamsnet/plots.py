@@ -203,3 +203,26 @@ def importance_figure(values: dict[str, float] | str, n_complete: int, path: Pat
     ax.set_title(f"Hyper-parameter importance ({n_complete} complete trials)", fontsize=9)
     fig.tight_layout()
     return save(fig, path)
+
+
+def improvement_figure(
+    gains: dict[str, dict[str, tuple[float, float, float]]], labels: dict[str, str], path: Path
+) -> Path:
+    """Write each method's improvement over MA [%] on every fold as a point with its CI bar, methods side by side."""
+    folds = list(dict.fromkeys(f for per_fold in gains.values() for f in per_fold))
+    fig, ax = plt.subplots(figsize=(max(6.4, 0.8 * len(folds) + 2), 3.6))
+    width = 0.8 / max(len(gains), 1)
+    for i, (method, per_fold) in enumerate(gains.items()):
+        x = np.array([folds.index(f) for f in per_fold]) + (i - (len(gains) - 1) / 2) * width
+        value, low, high = (np.array([per_fold[f][j] for f in per_fold]) for j in range(3))
+        ax.errorbar(
+            x, value, yerr=[value - low, high - value], fmt="o", ms=4, capsize=3, color=f"C{i}", label=labels[method]
+        )
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xticks(range(len(folds)), folds, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("improvement over MA [%]")
+    ax.set_title("Per test mission: improvement over MA, 95 % CI", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    return save(fig, path)

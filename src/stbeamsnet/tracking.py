@@ -1,9 +1,9 @@
 """MLflow: one SQLite store `mlflow.db` at the repository root, artifacts in `mlartifacts/` beside it.
 
-Every pipeline execution gets a parent run; each fold's training is a child run inside it. The
-folds run as separate DVC stages (separate processes), so a parent is found again by a key: the
-hash of the configuration (all but the fold) and the git commit. A fold that already has a child
-in the newest parent with that key starts a new parent: a new execution.
+Every pipeline execution gets a parent run; each fold x seed training is a child run inside it. They
+run as separate DVC stages (separate processes), so a parent is found again by a key: the hash of the
+configuration (all but the fold, seed and setup) and the git commit. An entry (fold/method/seed) that
+already has a finished child in the newest parent with that key starts a new parent: a new execution.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from stbeamsnet.errors import ConfigError
 
 PARENT_KEY = "stbeamsnet.parent_key"
 ROLE = "stbeamsnet.role"
+ENTRY = "stbeamsnet.entry"  # a child's fold/method/seed
 
 
 def tracking_uri(uri: str | None = None) -> str:
@@ -92,29 +93,33 @@ def experiment_id(mlflow_client, name: str) -> str:
 
 
 def parent_key(params: dict) -> str:
-    """Return the key that groups the folds of one pipeline execution."""
+    """Return the key that groups the folds, seeds and setups of one pipeline execution."""
     rest = {k: v for k, v in params.items() if k != "train"}
-    rest["train"] = {k: v for k, v in params.get("train", {}).items() if k != "fold"}
+    rest["train"] = {k: v for k, v in params.get("train", {}).items() if k not in ("fold", "seeds", "setup")}
     # The commit without '+dirty': files edited while the folds run must not split the execution.
     text = json.dumps(rest, sort_keys=True) + git_commit().split("+")[0]
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def parent_run(mlflow_client, exp_id: str, params: dict, fold: str | None, name: str) -> str:
-    """Return the id of the parent run for this execution, creating it when needed."""
+def parent_run(mlflow_client, exp_id: str, params: dict, entry: str | None, name: str) -> str:
+    """Return the id of the parent run for this execution, creating it when needed.
+
+    `entry` names the child about to start (fold/method/seed): a parent that already finished one of that
+    name belongs to an earlier execution.
+    """
     key = parent_key(params)
     found = mlflow_client.search_runs(
         [exp_id], filter_string=f"tags.`{PARENT_KEY}` = '{key}'", order_by=["attributes.start_time DESC"], max_results=1
     )
     if found:
         run_id = found[0].info.run_id
-        if fold is None:
+        if entry is None:
             return run_id
         earlier = mlflow_client.search_runs(
-            [exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{run_id}' and params.fold = '{fold}'"
+            [exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{run_id}' and tags.`{ENTRY}` = '{entry}'"
         )
         if not any(r.info.status == "FINISHED" for r in earlier):
-            for r in earlier:  # a fold that was killed: its run ends as KILLED, the retry joins the same parent
+            for r in earlier:  # an entry that was killed: its run ends as KILLED, the retry joins the same parent
                 mlflow_client.set_terminated(r.info.run_id, status="KILLED")
             return run_id
     run = mlflow_client.create_run(exp_id, run_name=name, tags={PARENT_KEY: key, ROLE: "parent"})

@@ -163,27 +163,18 @@ def test_horizon_metrics_integrate_the_speed_error_and_rotate_it_with_the_attitu
 def test_horizon_table_and_evaluate_score_every_method_at_every_step(tmp_path):
     s = windows(80)
     table = horizon_table(tiny_module(s), s, max_s=5)
-    assert list(table.columns[:11]) == [
-        "mission",
-        "outage",
-        "step",
-        "t_s",
-        "dt_s",
-        "gt_roll",
-        "gt_pitch",
-        "gt_yaw",
-        "vx_true",
-        "vy_true",
-        "vz_true",
-    ]
+    head = ["mission", "outage", "draw", "step", "t_s", "dt_s", "gt_roll", "gt_pitch", "gt_yaw", "vx_true"]
+    assert list(table.columns[:10]) == head
     assert table["step"].tolist()[:6] == [1, 2, 3, 4, 5, 1] and len(table) == 5 * 10
-    (tmp_path / "h").mkdir()
-    table.to_csv(tmp_path / "h" / "F1.csv", index=False)
-    table.iloc[:25].to_csv(tmp_path / "h" / "F2.csv", index=False)
-    out = evaluate_horizon(tmp_path / "h", ["F1", "F2"], tmp_path / "horizon.json", nav_frame=False)
+    for fold, rows in (("F1", table), ("F2", table.iloc[:25])):
+        (tmp_path / "h" / fold).mkdir(parents=True)
+        rows.to_csv(tmp_path / "h" / fold / "seed0.csv", index=False)
+    out = evaluate_horizon(tmp_path / "h", ["F1", "F2"], [0], [], tmp_path / "horizon.json", nav_frame=False)
     assert json.loads((tmp_path / "horizon.json").read_text()) == out
     assert out["steps"] == [1, 2, 3, 4, 5] and out["outages"] == 15
-    assert out["folds"]["F2"]["outages"] == 5 and set(out["methods"]) == {"st_beamsnet", *BASELINES, ORACLE}
+    assert out["folds"]["F2"]["outages"] == 5
+    assert set(out["methods"]) == {"st_beamsnet", "st_beamsnet_ens", *BASELINES, ORACLE}
+    assert out["methods"]["st_beamsnet_ens"] == out["methods"]["st_beamsnet"]  # one seed: its own ensemble
     pooled = pd.concat([table, table.iloc[:25]])
     first = pooled[pooled["step"] == 1]
     e = np.linalg.norm(first[["ma_vx", "ma_vy", "ma_vz"]].to_numpy(), axis=1) - np.linalg.norm(

@@ -1,12 +1,14 @@
+import lightning as L
 import numpy as np
 import pytest
 import torch
 
+from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
 from stbeamsnet.data.samples import concat
 from stbeamsnet.data.split import fit_stats
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig, fit, forecast, load_module
+from stbeamsnet.model.training import TrainConfig, WindowsDataModule, fit, forecast, load_module
 from tables import mission_table
 
 TINY = ModelConfig(D=8, h=2, ffe=16, b=1, k=1)
@@ -47,14 +49,56 @@ def test_same_seed_same_numbers_exactly(tmp_path):
     assert np.array_equal(fa, fb) and fa.shape == (len(VAL["target"]), 3)
 
 
-def test_resumed_run_equals_an_unbroken_one(tmp_path):
-    cfg = TrainConfig(max_epochs=4, batch_size=16, patience=10)
-    unbroken = fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "a", progress=False)
-    fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "b", max_epochs=2, progress=False)
+class StopAfter(L.Callback):
+    """Stops training at the end of epoch `epoch`, as a kill between epochs would (last.ckpt is written)."""
+
+    def __init__(self, epoch: int):
+        self.epoch = epoch
+
+    def on_train_epoch_end(self, trainer, pl_module):
+        if trainer.current_epoch == self.epoch:
+            trainer.should_stop = True
+
+
+@pytest.mark.parametrize("schedule, noise", [("constant", None), ("onecycle", None), ("constant", NoiseConfig())])
+def test_resumed_run_equals_an_unbroken_one(tmp_path, schedule, noise):
+    # The learning-rate schedule and the fresh noise draws resume where they stopped, not from the start.
+    cfg = TrainConfig(max_epochs=4, batch_size=16, patience=10, schedule=schedule, fresh_noise=noise is not None)
+    unbroken = fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "a", progress=False, noise=noise)
+    fit(
+        TRAIN,
+        VAL,
+        STATS,
+        TINY,
+        cfg,
+        seed=3,
+        ckpt_dir=tmp_path / "b",
+        progress=False,
+        noise=noise,
+        callbacks=[StopAfter(1)],
+    )
     assert torch.load(tmp_path / "b" / "last.ckpt", weights_only=True)["epoch"] == 1
-    resumed = fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "b", progress=False)
+    resumed = fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "b", progress=False, noise=noise)
     assert torch.load(tmp_path / "b" / "last.ckpt", weights_only=True)["epoch"] == 3
     assert torch.equal(weights(unbroken), weights(resumed))
+
+
+def test_fresh_noise_redraws_the_fit_samples_past_every_epoch_and_nothing_else():
+    module = WindowsDataModule(TRAIN, VAL, 16, seed=5, noise=NoiseConfig())
+    module.train_dataloader()
+    dvl, imu, target = (module.fit_data.tensors[i].clone() for i in (1, 0, 2))
+    draws = []
+    for epoch in (0, 1, 0):
+        module.redraw(epoch)
+        draws.append(module.fit_data.tensors[1].clone())
+    assert torch.equal(draws[0], draws[2]) and not torch.equal(draws[0], draws[1])  # a draw of (seed, epoch)
+    assert not torch.equal(draws[0], dvl)
+    # Measurement noise around the clean vectors: the per-axis spread of least squares from four noisy beams.
+    error = (draws[1] - torch.from_numpy(TRAIN["dvl_past_clean"])).numpy().reshape(-1, 3)
+    assert 0.07 < error[:, 0].std() < 0.11 and 0.015 < error[:, 2].std() < 0.03
+    assert torch.equal(module.fit_data.tensors[0], imu) and torch.equal(module.fit_data.tensors[2], target)
+    assert np.array_equal(VAL["dvl_past"], samples([3])["dvl_past"])  # validation keeps the dataset's draw
+    assert np.array_equal(TRAIN["dvl_past"], samples([1, 2])["dvl_past"])  # and the caller's arrays stay as they were
 
 
 def test_checkpoints_of_another_configuration_are_not_resumed(tmp_path):
@@ -127,8 +171,28 @@ def test_a_checkpoint_that_would_run_code_is_refused_unrun(tmp_path):
 
 
 def test_training_uses_fused_adam_at_the_configured_rate():
-    cfg = TrainConfig(max_epochs=1, batch_size=16, lr=3e-3, threads=1)
+    cfg = TrainConfig(
+        max_epochs=1, batch_size=16, lr=3e-3, threads=1, optimizer="adam", weight_decay=0.0, schedule="constant"
+    )
     module = fit(TRAIN, VAL, STATS, TINY, cfg, seed=0, progress=False)
     (adam,) = module.trainer.optimizers
-    assert isinstance(adam, torch.optim.Adam) and adam.defaults["fused"] is True
-    assert adam.param_groups[0]["lr"] == 3e-3
+    assert type(adam) is torch.optim.Adam and adam.defaults["fused"] is True
+    assert adam.param_groups[0]["lr"] == 3e-3 and adam.defaults["weight_decay"] == 0.0
+
+
+def test_one_cycle_adamw_peaks_at_the_configured_rate_and_ends_near_zero():
+    cfg = TrainConfig(
+        max_epochs=3,
+        batch_size=16,
+        patience=10,
+        lr=3e-3,
+        threads=1,
+        optimizer="adamw",
+        weight_decay=0.02,
+        schedule="onecycle",
+    )
+    module = fit(TRAIN, VAL, STATS, TINY, cfg, seed=0, progress=False)
+    (adamw,) = module.trainer.optimizers
+    assert isinstance(adamw, torch.optim.AdamW) and adamw.defaults["fused"] is True
+    assert adamw.param_groups[0]["max_lr"] == 3e-3 and adamw.defaults["weight_decay"] == 0.02
+    assert adamw.param_groups[0]["lr"] < 3e-4  # annealed by the end of the last epoch

@@ -12,8 +12,7 @@ import pytest
 import yaml
 
 from stbeamsnet.errors import InputError
-from stbeamsnet.evaluation.evaluate import summarise
-from stbeamsnet.evaluation.forecasts import table_metrics
+from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate
 from stbeamsnet.io import write_json
 from stbeamsnet.reporting.inputs import ReportPaths, read_inputs, read_truth
 from stbeamsnet.reporting.numbers import PAPER_TABLE2, fmt, gain, methods
@@ -22,31 +21,54 @@ from stbeamsnet.reporting.report import write_report
 ROOT = Path(__file__).resolve().parents[2]
 FOLDS = ("Trajectory1", "Trajectory2")
 # "zeta" stands for a method added later: the report must list it without being told.
-NOISE = {"st_beamsnet": 0.03, "ma": 0.05, "last": 0.08, "zeta": 0.04}
+NOISE = {"st_beamsnet": 0.03, "ma": 0.05, "last": 0.08, "zeta": 0.04, "oracle": 0.02}
 
 
-def predictions(fold: str, seed: int, n: int = 14) -> pd.DataFrame:
-    """Return a predictions table of a fold: a slowly turning 1.5 m/s truth, each method noisier."""
-    rng = np.random.default_rng(seed)
+def forecasts(fold: str, fold_number: int, seed: int, draws: int = 2, n: int = 14) -> pd.DataFrame:
+    """Return a train entry's forecasts file: a slowly turning 1.5 m/s truth, each method noisier, under `draws`
+    noise draws; the network's noise also depends on its training seed, the others' only on the draw."""
     t = 4.0 * np.arange(1, n + 1)
     v = np.stack([1.5 + 0.2 * np.sin(t / 9), 0.1 * np.cos(t / 5), 0.02 * np.sin(t / 3)], axis=1)
-    table = {"mission": [fold] * n, "t_s": t, "vx_true": v[:, 0], "vy_true": v[:, 1], "vz_true": v[:, 2]}
-    for m, s in NOISE.items():
-        f = v + rng.normal(scale=s, size=v.shape) + (0.01 if m == "ma" else 0.0)
-        table.update({f"{m}_vx": f[:, 0], f"{m}_vy": f[:, 1], f"{m}_vz": f[:, 2]})
-    return pd.DataFrame(table)
+    tables = []
+    for draw in range(draws):
+        table = {
+            "mission": [fold] * n,
+            "t_s": t,
+            "draw": [draw] * n,
+            "vx_true": v[:, 0],
+            "vy_true": v[:, 1],
+            "vz_true": v[:, 2],
+        }
+        for m, s in NOISE.items():
+            rng = np.random.default_rng([fold_number, draw, seed if m == "st_beamsnet" else 99, len(m)])
+            f = v + rng.normal(scale=s, size=v.shape) + (0.01 if m == "ma" else 0.0)
+            table.update({f"{m}_vx": f[:, 0], f"{m}_vy": f[:, 1], f"{m}_vz": f[:, 2]})
+        tables.append(pd.DataFrame(table))
+    return pd.concat(tables, ignore_index=True)
+
+
+SEEDS = (0, 1)
+SCORING = EvaluateConfig(noise_draws=2, bootstrap=200, block_epochs=5)
 
 
 def make_inputs(root: Path) -> Path:
-    """Write the stage outputs the report reads under `root`, the way the pipeline writes them."""
-    pred_dir = root / "reports" / "predictions"
-    pred_dir.mkdir(parents=True)
-    tables = {}
+    """Write the stage outputs the report reads under `root`, the way the pipeline writes them: the train entries'
+    forecasts, then the evaluate stage's metrics.json and predictions."""
     for i, fold in enumerate(FOLDS):
-        predictions(fold, seed=i).to_csv(pred_dir / f"{fold}.csv", index=False, float_format="%.6f")
-        tables[fold] = pd.read_csv(pred_dir / f"{fold}.csv")
-    metrics = summarise({f: table_metrics(t) for f, t in tables.items()}, list(tables.values()))
-    write_json(root / "reports" / "metrics.json", metrics)
+        for seed in SEEDS:
+            path = root / "reports" / "forecasts" / fold / f"seed{seed}.csv"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            forecasts(fold, i, seed).to_csv(path, index=False, float_format="%.6f")
+    evaluate(
+        root / "reports" / "forecasts",
+        list(FOLDS),
+        list(SEEDS),
+        [],
+        SCORING,
+        42,
+        root / "reports" / "metrics.json",
+        root / "reports" / "predictions",
+    )
     # samples.npz: every epoch of each mission (the outage ones every 4th), the clean target.
     t = np.concatenate([np.arange(1.0, 57.0) for _ in FOLDS])
     mission = np.repeat(np.array(FOLDS), 56)
@@ -206,7 +228,13 @@ def test_table2_agrees_with_metrics_json_at_the_printed_precision(report):
     _, _, metrics, md = report
     (rows,) = md_tables(md)["Comparison with the moving average (Table 2)"]
     overall = metrics["overall"]
-    columns = {"ST-BeamsNet": "st_beamsnet", "MA": "ma", "last": "last", "zeta": "zeta"}
+    columns = {
+        "ST-BeamsNet": "st_beamsnet",
+        "ST-BeamsNet (ensemble)": "st_beamsnet_ens",
+        "MA": "ma",
+        "last": "last",
+        "zeta": "zeta",
+    }
     keys = {
         "RMSE [m/s]": ("rmse", 4, False),
         "RMSE [%]": ("rmse_pct", 3, False),
@@ -227,9 +255,10 @@ def test_table2_agrees_with_metrics_json_at_the_printed_precision(report):
     for row, axis in zip(rows[6:], "xyz"):
         assert row["metric"] == f"RMSE v_{axis} [m/s]"
         assert row["MA"] == f"{overall['ma']['vec_rmse'][axis]:.4f}"
-    # The noise levels decide the order: ST-BeamsNet is best, MA's RMSE is printed plainly, the best in bold.
+    # The noise levels decide the order: the ensemble of two seeds is best (the oracle is no competitor), in bold.
     line = next(line for line in md.splitlines() if line.startswith("| RMSE [m/s]"))
-    assert f"**{overall['st_beamsnet']['rmse']:.4f}**" in line and f"**{overall['ma']['rmse']:.4f}**" not in line
+    assert f"**{overall['st_beamsnet_ens']['rmse']:.4f}**" in line and f"**{overall['ma']['rmse']:.4f}**" not in line
+    assert f"**{overall['oracle']['rmse']:.4f}**" not in line
     assert f"{gain(overall['st_beamsnet']['rmse'], overall['ma']['rmse'], False):.1f} % better" in md
 
 
@@ -257,13 +286,21 @@ def test_error_density_stats_agree_with_the_predictions(report):
     (rows,) = md_tables(md)["Speed error density (Fig. 4)"]
     tables = pd.concat([pd.read_csv(root / f"reports/predictions/{f}.csv") for f in FOLDS])
     s_true = np.linalg.norm(tables[["vx_true", "vy_true", "vz_true"]].to_numpy(), axis=1)
-    names = {"ST-BeamsNet": "st_beamsnet", "MA": "ma", "last": "last", "zeta": "zeta"}
+    names = {
+        "ST-BeamsNet": "st_beamsnet",
+        "ST-BeamsNet (ensemble)": "st_beamsnet_ens",
+        "MA": "ma",
+        "last": "last",
+        "zeta": "zeta",
+        "oracle": "oracle",
+    }
+    assert [r["method"] for r in rows] == list(names)
     for row in rows:
         m = names[row["method"]]
         e = np.linalg.norm(tables[[f"{m}_vx", f"{m}_vy", f"{m}_vz"]].to_numpy(), axis=1) - s_true
         assert row["mean [m/s]"] == f"{e.mean():.4f}"
         assert row["variance [(m/s)^2]"] == f"{e.var():.5f}"
-    assert [r["paper mean [m/s]"] for r in rows[:2]] == ["0.022", "0.028"]
+    assert [r["paper mean [m/s]"] for r in rows] == ["0.022", "-", "0.028", "-", "-", "-"]
     assert paths.density_figure.exists() and "](figures/error_density.png)" in md
     # The dvc plots CSV holds a density (integrates to about one) of the two methods of Fig. 4.
     density = pd.read_csv(paths.plots / "error_density.csv")
@@ -273,14 +310,25 @@ def test_error_density_stats_agree_with_the_predictions(report):
         assert area == pytest.approx(1.0, abs=0.02)
     speed = pd.read_csv(paths.plots / "speed.csv")
     np.testing.assert_allclose(speed["truth"], s_true, atol=1e-6)
-    assert list(speed.columns) == ["sample", "mission", "t_s", "truth", "st_beamsnet", "ma", "last", "zeta"]
+    assert list(speed.columns) == [
+        "sample",
+        "mission",
+        "t_s",
+        "truth",
+        "st_beamsnet",
+        "st_beamsnet_ens",
+        "ma",
+        "last",
+        "zeta",
+        "oracle",
+    ]
 
 
 def test_comparison_json_holds_the_improvements_over_ma(report):
     _, paths, metrics, _ = report
     comparison = json.loads(paths.comparison.read_text())
     o = metrics["overall"]
-    assert set(comparison["improvement_over_ma_pct"]) == {"st_beamsnet", "last", "zeta"}
+    assert set(comparison["improvement_over_ma_pct"]) == {"st_beamsnet", "st_beamsnet_ens", "last", "zeta", "oracle"}
     assert comparison["improvement_over_ma_pct"]["st_beamsnet"]["rmse"] == pytest.approx(
         100 * (o["ma"]["rmse"] - o["st_beamsnet"]["rmse"]) / o["ma"]["rmse"]
     )
@@ -307,7 +355,7 @@ def test_html_stands_alone_and_shows_the_same_tables(report):
     page = paths.html.read_text()
     assert page.count('src="data:image/png;base64,') == md.count("![")
     assert 'src="figures' not in page and "href=" not in page
-    assert f'<td class="num"><strong>{metrics["overall"]["st_beamsnet"]["rmse"]:.4f}</strong></td>' in page
+    assert f'<td class="num"><strong>{metrics["overall"]["st_beamsnet_ens"]["rmse"]:.4f}</strong></td>' in page
     assert "<td>Trajectory1</td>" in page
 
 
@@ -391,7 +439,7 @@ def test_missing_inputs_are_named(tmp_path):
 
 def test_stage_logs_the_report_to_the_parent_run(tmp_path):
     root = make_inputs(tmp_path)
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     done = subprocess.run(
         [sys.executable, "-m", "pipeline.report", f"mlflow.tracking_uri={uri}", "hydra.run.dir=outputs/run"],
@@ -437,3 +485,29 @@ def test_a_figure_interrupted_while_written_leaves_the_old_file_and_no_partial_o
     fig, ax = plt.subplots()
     ax.plot([0, 1])
     assert save(fig, path).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_how_sure_section_gives_every_method_its_cis_and_p_values_from_metrics_json(report):
+    _, paths, metrics, md = report
+    verdict = metrics["verdict"]
+    pooled, per_fold = md_tables(md)["How sure is this"]
+    by_method = {r["method"]: r for r in pooled}
+    for name, m in (("ST-BeamsNet", "st_beamsnet"), ("ST-BeamsNet (ensemble)", "st_beamsnet_ens"), ("last", "last")):
+        v, row = verdict["overall"][m], by_method[name]
+        assert row["RMSE [m/s]"] == f"{v['rmse']:.4f}" == f"{metrics['overall'][m]['rmse']:.4f}"
+        low, high = v["vs_ma_ci"]
+        assert v["vs_ma_pct"] == pytest.approx(100 * (1 - v["rmse"] / verdict["overall"]["ma"]["rmse"]))
+        assert row["vs MA 95 % CI"] == f"{low:.1f} .. {high:.1f}"
+        assert row["x oracle"] == f"{v['x_oracle']:.2f}"
+    seeds = by_method["ST-BeamsNet"]["RMSE of each seed [m/s]"].split(", ")
+    assert len(seeds) == 2 and by_method["ST-BeamsNet (ensemble)"]["RMSE of each seed [m/s]"] == ""
+    assert [r["test mission"] for r in per_fold] == list(FOLDS)
+    for row in per_fold:
+        v = verdict["folds"][row["test mission"]]["st_beamsnet"]
+        assert row["ST-BeamsNet vs MA [%]"] == f"{v['vs_ma_pct']:.1f}"
+        assert row["ST-BeamsNet DM p"] in (f"{v['dm_p']:.3f}", "< 0.001")
+    # The headline quotes the interval of the improvement, not one number alone.
+    ens = verdict["overall"]["st_beamsnet_ens"]
+    low, high = ens["vs_ma_ci"]
+    assert f"better than MA (95 % CI {low:.1f} .. {high:.1f})" in md.split("## ")[0]
+    assert paths.improvement_figure.exists() and "](figures/fold_improvement.png)" in md

@@ -8,9 +8,7 @@ import pandas as pd
 import pytest
 from test_report import FOLDS, make_inputs, md_tables
 
-from stbeamsnet.evaluation.evaluate import evaluate_horizon, summarise
-from stbeamsnet.evaluation.forecasts import table_metrics
-from stbeamsnet.io import write_json
+from stbeamsnet.evaluation.evaluate import evaluate_horizon
 from stbeamsnet.reporting.inputs import ReportPaths, read_inputs
 from stbeamsnet.reporting.numbers import fmt, gain
 from stbeamsnet.reporting.report import write_report
@@ -19,20 +17,9 @@ STEPS = 30
 GROWTH = {"st_beamsnet": 0.004, "ma": 0.006, "oracle": 0.0}  # speed error added per step [m/s]
 
 
-def add_oracle(root: Path) -> dict:
-    """Add an oracle (truth + 0.02 m/s noise) to every prediction file; rewrite metrics.json; return it."""
-    tables = {}
-    for i, fold in enumerate(FOLDS):
-        path = root / "reports/predictions" / f"{fold}.csv"
-        t = pd.read_csv(path)
-        rng = np.random.default_rng(10 + i)
-        for a in ("vx", "vy", "vz"):
-            t[f"oracle_{a}"] = t[f"{a}_true"] + rng.normal(scale=0.02, size=len(t))
-        t.to_csv(path, index=False, float_format="%.6f")
-        tables[fold] = pd.read_csv(path)
-    metrics = summarise({f: table_metrics(t) for f, t in tables.items()}, list(tables.values()))
-    write_json(root / "reports/metrics.json", metrics)
-    return metrics
+def read_metrics(root: Path) -> dict:
+    """Return the metrics.json that make_inputs had the evaluate stage write (the oracle among its methods)."""
+    return json.loads((root / "reports/metrics.json").read_text())
 
 
 def write_horizon(root: Path, nav_frame: bool) -> dict:
@@ -64,8 +51,9 @@ def write_horizon(root: Path, nav_frame: bool) -> dict:
                     f"{m}_vz": np.zeros(n),
                 }
             )
-        pd.DataFrame(table).to_csv(folder / f"{fold}.csv", index=False, float_format="%.6f")
-    return evaluate_horizon(folder, list(FOLDS), root / "reports/horizon.json", nav_frame=nav_frame)
+        (folder / fold).mkdir(exist_ok=True)
+        pd.DataFrame(table).to_csv(folder / fold / "seed0.csv", index=False, float_format="%.6f")
+    return evaluate_horizon(folder, list(FOLDS), [0], [], root / "reports/horizon.json", nav_frame=nav_frame)
 
 
 def run_report(root: Path) -> ReportPaths:
@@ -87,7 +75,7 @@ def run_report(root: Path) -> ReportPaths:
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     root = make_inputs(tmp_path_factory.mktemp("horizon"))
-    metrics = add_oracle(root)
+    metrics = read_metrics(root)
     horizon = write_horizon(root, nav_frame=True)
     paths = run_report(root)
     return root, paths, metrics, horizon, paths.markdown.read_text()
@@ -97,7 +85,14 @@ def test_noise_floor_gives_each_rmse_as_a_multiple_of_the_oracles(report):
     _, paths, metrics, _, md = report
     o = metrics["overall"]
     (rows,) = md_tables(md)["Noise floor: how much is left to gain"]
-    names = {"ST-BeamsNet": "st_beamsnet", "MA": "ma", "last": "last", "zeta": "zeta", "oracle": "oracle"}
+    names = {
+        "ST-BeamsNet": "st_beamsnet",
+        "ST-BeamsNet (ensemble)": "st_beamsnet_ens",
+        "MA": "ma",
+        "last": "last",
+        "zeta": "zeta",
+        "oracle": "oracle",
+    }
     assert [r["method"] for r in rows] == list(names)
     for row in rows:
         m = names[row["method"]]
@@ -108,7 +103,7 @@ def test_noise_floor_gives_each_rmse_as_a_multiple_of_the_oracles(report):
     assert f"Noise floor (oracle): RMSE {o['oracle']['rmse']:.4f} m/s" in md
     # The oracle is the floor, not a competitor: the best real method is in bold, the oracle never.
     line = next(line for line in md.splitlines() if line.startswith("| RMSE [m/s]"))
-    assert f"**{o['st_beamsnet']['rmse']:.4f}**" in line and f"**{o['oracle']['rmse']:.4f}**" not in line
+    assert f"**{o['st_beamsnet_ens']['rmse']:.4f}**" in line and f"**{o['oracle']['rmse']:.4f}**" not in line
     comparison = json.loads(paths.comparison.read_text())
     assert comparison["rmse_over_oracle"]["ma"] == pytest.approx(o["ma"]["rmse"] / o["oracle"]["rmse"])
     assert "oracle" not in comparison["rmse_over_oracle"]
@@ -149,7 +144,6 @@ def test_cost_table_gives_distance_and_position_errors_at_outage_lengths(report)
 
 def test_real_logs_get_no_position_error_and_no_horizon_is_said(tmp_path):
     root = make_inputs(tmp_path)
-    add_oracle(root)
     write_horizon(root, nav_frame=False)
     md = run_report(root).markdown.read_text()
     (rows,) = md_tables(md)["What the error costs: distance through an outage"]

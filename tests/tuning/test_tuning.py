@@ -21,12 +21,13 @@ import yaml
 from optuna.trial import TrialState
 
 from stbeamsnet import plots, tracking
+from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
 from stbeamsnet.data.samples import concat, save
 from stbeamsnet.data.split import fit_stats, fold_samples, make_folds, make_split
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.evaluation.baselines import BASELINES
-from stbeamsnet.evaluation.forecasts import predictions_table, table_metrics
+from stbeamsnet.evaluation.forecasts import noise_draws, predictions_table, table_metrics
 from stbeamsnet.io import write_json
 from stbeamsnet.model.network import ModelConfig, check_config
 from stbeamsnet.model.training import TrainConfig
@@ -386,9 +387,15 @@ def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(study_dir):
     save(samples, study_dir / "dataset" / "samples.npz")
     make_split(study_dir / "dataset", study_dir / "split", MISSIONS, 1, train_on="all")
     test = fold_samples(samples, make_folds(MISSIONS, ["Trajectory1"], 1)[0], "all")[2]
-    ma = BASELINES["ma"]({"imu": test["imu"], "dvl_past": test["dvl_past"]})
-    configured = table_metrics(predictions_table(test, {"st_beamsnet": ma * 1.01, "ma": ma}))
-    write_json(study_dir / "fold_metrics" / "Trajectory1.json", configured)
+    # The train stage's metrics of the configured model (seed 42, tiny's first) over tiny's two noise draws.
+    drawn = noise_draws(test, NoiseConfig(), 2, 42)
+    ma = [BASELINES["ma"]({"imu": t["imu"], "dvl_past": t["dvl_past"]}) for t in drawn]
+    configured = table_metrics(
+        pd.concat(
+            [predictions_table(t, {"st_beamsnet": m * 1.01, "ma": m}) for t, m in zip(drawn, ma)], ignore_index=True
+        )
+    )
+    write_json(study_dir / "fold_metrics" / "Trajectory1" / "seed42.json", configured)
     conf_before = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in (ROOT / "conf").rglob("*.yaml")}
     paths = {
         "dataset": "dataset",
@@ -403,6 +410,7 @@ def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(study_dir):
         f"mlflow.tracking_uri=sqlite:///{study_dir / 'mlflow.db'}",
         f"hydra.run.dir={study_dir / 'hydra'}",
         "train.threads=1",
+        f"ingest.window={WINDOW}",
     ]
     done = subprocess.run([sys.executable, "-m", "pipeline.tune", *overrides], cwd=ROOT, capture_output=True, text=True)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]

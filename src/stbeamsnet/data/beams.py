@@ -47,3 +47,9 @@ def unit_under_test(v_body: np.ndarray, noise: NoiseConfig, rng: np.random.Gener
     y = (1.0 + noise.scale_factor) * beam_velocities(v_body, noise.theta_deg) + noise.bias_mps
     y = y + rng.normal(0.0, noise.std_mps, size=y.shape)
     return least_squares_velocity(y, noise.theta_deg)
+
+
+def redraw_past(dvl_past_clean: np.ndarray, noise: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+    """Return fresh measured past vectors (N, n, 3): the clean ones through the unit under test again."""
+    clean = np.asarray(dvl_past_clean, dtype=np.float64)
+    return unit_under_test(clean.reshape(-1, 3), noise, rng).reshape(clean.shape).astype(np.float32)

@@ -1,8 +1,9 @@
 """The dataset stage: the complete-outage scenario and the samples every method sees.
 
-A sample is one DVL epoch k: the IMU window of the interval (t_{k-1}, t_k] (the samples between the
-last DVL epoch and the target), the n previous *measured* DVL vectors (unit-under-test noise), and the
-clean DVL vector at k as the target. It also keeps what only the scoring may use: the clean versions
+A sample is one DVL epoch k: the IMU window of the last `imu_intervals` DVL intervals up to t_k (the
+paper's is the one interval (t_{k-1}, t_k] between the last DVL epoch and the target; n intervals span the
+whole DVL history), the n previous *measured* DVL vectors (unit-under-test noise), and the clean DVL
+vector at k as the target. It also keeps what only the scoring may use: the clean versions
 of the n past vectors (the noise-floor oracle) and the GT attitude at k (navigation-frame costs).
 
 Which epochs are used:
@@ -39,6 +40,7 @@ class OutageConfig:
 @dataclass(frozen=True)
 class DatasetConfig:
     n_past: int = 3  # n previous measured DVL vectors
+    imu_intervals: int = 3  # DVL intervals of IMU each sample holds, oldest first (a model may use the last few)
     train_on: str = "all"  # all | outage
     noise: NoiseConfig = field(default_factory=NoiseConfig)
 
@@ -47,6 +49,11 @@ def check_scenario(dataset: DatasetConfig, outage: OutageConfig) -> None:
     """Raise ConfigError when the outage scenario cannot give every outage n measured predecessors."""
     if dataset.n_past < 1:
         raise ConfigError(f"dataset.n_past must be >= 1, got {dataset.n_past}")
+    if not 1 <= dataset.imu_intervals <= dataset.n_past + 1:
+        raise ConfigError(
+            f"dataset.imu_intervals must be between 1 and dataset.n_past + 1 = {dataset.n_past + 1}, "
+            f"got {dataset.imu_intervals}"
+        )
     if dataset.train_on not in ("all", "outage"):
         raise ConfigError(f"dataset.train_on must be 'all' or 'outage', got {dataset.train_on!r}")
     if dataset.noise.std_mps < 0:
@@ -73,6 +80,11 @@ def mission_seed(seed: int, mission: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(mission.encode())])
 
 
+def draw_rng(seed: int, mission: str, draw: int) -> np.random.Generator:
+    """Return the generator of test noise draw `draw` >= 1 of one mission (draw 0 is the dataset's own)."""
+    return np.random.default_rng([seed, zlib.crc32(mission.encode()), draw])
+
+
 def build_windows(
     table: pd.DataFrame,
     mission: str,
@@ -89,8 +101,10 @@ def build_windows(
     t_s = table["t_s"].to_numpy()
     rows = np.arange(n, len(table))
     past = rows[:, None] - np.arange(n, 0, -1)[None, :]  # (N, n) oldest first
+    windows = imu_window_array(table, window)  # (T, window, 6): row k holds the interval (t_{k-1}, t_k]
+    history = [windows[rows - j] for j in range(dataset.imu_intervals - 1, -1, -1)]
     return {
-        "imu": imu_window_array(table, window)[rows].astype(np.float32),  # (N, window, 6)
+        "imu": np.concatenate(history, axis=1).astype(np.float32),  # (N, imu_intervals * window, 6)
         "dvl_past": v_measured[past].astype(np.float32),  # (N, n, 3)
         "dvl_past_clean": v_clean[past].astype(np.float32),  # (N, n, 3) oracle only
         "target": v_clean[rows].astype(np.float32),  # (N, 3)

@@ -85,9 +85,25 @@ def read_stats(split_dir: Path, fold: str) -> dict:
     return read_json(Path(split_dir) / "stats" / f"{fold}.json")
 
 
-def fold_samples(samples: dict, fold: Fold, train_on: str) -> tuple[dict, dict, dict]:
-    """Return the (train, validation, test) samples of a fold; test holds the outage epochs only."""
+def fold_samples(samples: dict, fold: Fold, train_on: str, imu_len: int | None = None) -> tuple[dict, dict, dict]:
+    """Return the (train, validation, test) samples of a fold; test holds the outage epochs only.
+
+    With `imu_len`, every IMU window keeps its newest imu_len samples (a model that sees fewer DVL
+    intervals than the dataset holds).
+    """
+    if imu_len is not None:
+        samples = newest_imu(samples, imu_len)
     train = select(samples, training_mask(samples, fold.fit, train_on))
     val = select(samples, training_mask(samples, fold.val, train_on))
     test = select(samples, (samples["mission"] == fold.test) & samples["is_outage"])
     return train, val, test
+
+
+def newest_imu(samples: dict, imu_len: int) -> dict:
+    """Return the samples with each IMU window cut to its newest imu_len samples."""
+    if not 1 <= imu_len <= samples["imu"].shape[1]:
+        raise ConfigError(
+            f"the model's IMU window of {imu_len} samples does not fit the dataset's {samples['imu'].shape[1]} "
+            "(train.imu_intervals > dataset.imu_intervals?)"
+        )
+    return {**samples, "imu": samples["imu"][:, samples["imu"].shape[1] - imu_len :]}

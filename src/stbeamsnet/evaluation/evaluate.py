@@ -1,20 +1,98 @@
-"""The evaluate stage: metrics of every method from the folds' prediction files, per fold and pooled."""
+"""The evaluate stage: every method's metrics over the folds, seeds and noise draws, and how sure they are.
+
+Each train stage writes one fold x seed: its network's forecasts and the baselines' under every noise
+draw. Here the seeds of a fold are put side by side: the ensemble is the mean of their forecasts, and a
+network's metrics pool its seeds' rows (all draws). The paper's protocol, draw 0 of the first seed,
+stays reported as such. Every method gets a cluster-bootstrap CI of its pooled RMSE and of its
+improvement over MA, and a Diebold-Mariano test against MA (evaluation.uncertainty).
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from stbeamsnet.errors import InputError
+from stbeamsnet.evaluation import uncertainty
 from stbeamsnet.evaluation.forecasts import table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
-from stbeamsnet.io import write_json
+from stbeamsnet.evaluation.metrics import speed_errors, speed_metrics
+from stbeamsnet.io import atomic_dir, write_json
+from stbeamsnet.names import ENSEMBLE, MA, MODEL, ORACLE, PAPER, columns, methods_of, true_columns
+
+KEYS = ["mission", "t_s", "draw"]  # what identifies a row of a forecasts file
 
 
-def summarise(fold_metrics: dict[str, dict], tables: list[pd.DataFrame]) -> dict:
-    """Return metrics.json: per fold, and overall (pooled outage epochs, mean and std over folds)."""
-    pooled = table_metrics(pd.concat(tables, ignore_index=True))
+@dataclass(frozen=True)
+class EvaluateConfig:
+    noise_draws: int = 5  # test DVL noise realisations per outage epoch; draw 0 is the dataset's (the paper's)
+    bootstrap: int = 2000  # resamples of every confidence interval
+    block_epochs: int = 10  # a fold's CIs resample blocks of this many consecutive outage epochs
+
+
+@dataclass(frozen=True)
+class Forecasts:
+    """Every method's forecasts of one fold's test mission over its noise draws (rows) and training seeds."""
+
+    table: pd.DataFrame  # mission, t_s, draw, the truth, then one forecast per method (a network's first seed)
+    seeds: dict[str, np.ndarray]  # network -> (S, R, 3), one forecast per seed
+
+
+def forecast_file(folder: Path, fold: str, seed: int, setup: str = "configured") -> Path:
+    """Return the path of a fold x seed forecasts file written by the train stage."""
+    return Path(folder) / fold / (f"seed{seed}.csv" if setup == "configured" else f"{setup}_seed{seed}.csv")
+
+
+def read_fold(folder: Path, fold: str, seeds: list[int], paper_seeds: list[int]) -> Forecasts:
+    """Return a fold's forecasts from its seeds' files; the ensemble is the mean of the seeds' forecasts."""
+    files = [(MODEL, forecast_file(folder, fold, s)) for s in seeds]
+    files += [(PAPER, forecast_file(folder, fold, s, "paper")) for s in paper_seeds]
+    tables = {}
+    for method, path in files:
+        if not path.exists():
+            raise InputError(f"{path}: missing; run the train stage (dvc repro) for fold {fold}")
+        tables.setdefault(method, []).append(pd.read_csv(path))
+    base = tables[MODEL][0]
+    stacked = {}
+    for method, group in tables.items():
+        for path_table in group:
+            if not path_table[KEYS + true_columns()].equals(base[KEYS + true_columns()]):
+                raise InputError(
+                    f"{folder / fold}: the seeds' forecasts are of different epochs; rerun its train stages"
+                )
+        stacked[method] = np.stack([t[columns(method)].to_numpy() for t in group])
+    networks = {MODEL: stacked[MODEL][0], ENSEMBLE: stacked[MODEL].mean(axis=0)}
+    if PAPER in stacked:
+        networks[PAPER] = stacked[PAPER][0]
+    parts = [base[KEYS + true_columns()]]
+    parts += [pd.DataFrame(v, columns=columns(m)) for m, v in networks.items()]
+    parts += [base[columns(m)] for m in methods_of(base) if m != MODEL]
+    return Forecasts(pd.concat(parts, axis=1), stacked)
+
+
+def method_rows(fc: Forecasts, method: str) -> np.ndarray:
+    """Return a method's forecasts (S, R, 3): one per seed for a network, one for any other method."""
+    return fc.seeds[method] if method in fc.seeds else fc.table[columns(method)].to_numpy()[None]
+
+
+def pooled_metrics(folds: dict[str, Forecasts], methods: list[str]) -> dict[str, dict]:
+    """Return {method: speed metrics} over every row of the folds, a network's seeds one after the other."""
+    out = {}
+    for m in methods:
+        truth, forecast = [], []
+        for fc in folds.values():
+            rows = method_rows(fc, m)
+            truth.append(np.tile(fc.table[true_columns()].to_numpy(), (len(rows), 1)))
+            forecast.append(rows.reshape(-1, 3))
+        out[m] = speed_metrics(np.concatenate(truth), np.concatenate(forecast))
+    return out
+
+
+def summarise(fold_metrics: dict[str, dict], pooled: dict[str, dict]) -> dict:
+    """Return the folds' metrics and the pooled ones with the mean and std over folds of each."""
     overall = {}
     for method, values in pooled.items():
         per_fold = [fold_metrics[f][method] for f in fold_metrics]
@@ -27,28 +105,152 @@ def summarise(fold_metrics: dict[str, dict], tables: list[pd.DataFrame]) -> dict
     return {"folds": fold_metrics, "overall": overall}
 
 
-def evaluate(predictions_dir: Path, folds: list[str], out_path: Path) -> dict:
-    """Write metrics.json from the folds' prediction files; return it."""
-    tables = {f: pd.read_csv(Path(predictions_dir) / f"{f}.csv") for f in folds}
-    metrics = summarise({f: table_metrics(t) for f, t in tables.items()}, list(tables.values()))
-    write_json(out_path, metrics)
+def squared_errors(fc: Forecasts, method: str) -> np.ndarray:
+    """Return a method's squared speed errors (S, R) on a fold."""
+    truth = fc.table[true_columns()].to_numpy()
+    return np.stack([speed_errors(truth, rows) ** 2 for rows in method_rows(fc, method)])
+
+
+def epoch_losses(fc: Forecasts, method: str) -> np.ndarray:
+    """Return a method's squared speed error per outage epoch (E,), the mean over its seeds and noise draws."""
+    draws = fc.table["draw"].nunique()
+    return squared_errors(fc, method).reshape(-1, draws, len(fc.table) // draws).mean(axis=(0, 1))
+
+
+def verdict(folds: dict[str, Forecasts], methods: list[str], cfg: EvaluateConfig, seed: int) -> dict:
+    """Return, pooled and per fold, every method's RMSE with its CI, its improvement over MA with its CI, its
+    multiple of the oracle's RMSE and the Diebold-Mariano test against MA."""
+    rng = np.random.default_rng([seed, 2])
+    names = list(folds)
+    cluster = np.concatenate([np.full(len(fc.table), i) for i, fc in enumerate(folds.values())])
+    errors = {m: np.concatenate([squared_errors(fc, m) for fc in folds.values()], axis=1) for m in methods}
+    losses = {m: np.concatenate([epoch_losses(fc, m) for fc in folds.values()]) for m in methods}
+    group = np.concatenate([np.full(len(epoch_losses(fc, MA)), i) for i, fc in enumerate(folds.values())])
+    overall = uncertainty.compare(errors, cluster, MA, cfg.bootstrap, rng)
+    for m in methods:
+        overall[m].update(uncertainty.diebold_mariano(losses[m], losses[MA], group))
+        overall[m]["x_oracle"] = overall[m]["rmse"] / overall[ORACLE]["rmse"]
+    per_fold = {}
+    for name, fc in folds.items():
+        draws = fc.table["draw"].nunique()
+        blocks = np.tile(uncertainty.blocks(len(fc.table) // draws, cfg.block_epochs), draws)
+        out = uncertainty.compare({m: squared_errors(fc, m) for m in methods}, blocks, MA, cfg.bootstrap, rng)
+        loss_ma = epoch_losses(fc, MA)
+        for m in methods:
+            out[m].update(uncertainty.diebold_mariano(epoch_losses(fc, m), loss_ma, np.zeros(len(loss_ma), int)))
+            out[m]["x_oracle"] = out[m]["rmse"] / out[ORACLE]["rmse"]
+        per_fold[name] = out
+    seeds = {
+        m: [
+            float(np.sqrt(np.mean(np.concatenate([squared_errors(fc, m)[s] for fc in folds.values()]))))
+            for s in range(len(method_rows(next(iter(folds.values())), m)))
+        ]
+        for m in methods
+    }
+    for m in methods:
+        overall[m]["per_seed_rmse"] = seeds[m]
+    return {
+        "overall": overall,
+        "folds": per_fold,
+        "settings": {
+            "ci_level": uncertainty.CI_LEVEL,
+            "bootstrap": cfg.bootstrap,
+            "noise_draws": cfg.noise_draws,
+            "block_epochs": cfg.block_epochs,
+            "clusters": "missions (pooled), blocks of outage epochs (per fold); a network's seeds resampled on top",
+            "folds": names,
+        },
+    }
+
+
+def evaluate(
+    forecasts_dir: Path,
+    folds: list[str],
+    seeds: list[int],
+    paper_seeds: list[int],
+    cfg: EvaluateConfig,
+    seed: int,
+    metrics_path: Path,
+    predictions_dir: Path,
+) -> dict:
+    """Write metrics.json and each fold's predictions table (the paper's protocol: draw 0, a network's first
+    seed, the ensemble beside it) from the train stages' forecasts; return the metrics."""
+    read = {f: read_fold(forecasts_dir, f, seeds, paper_seeds) for f in folds}
+    methods = methods_of(next(iter(read.values())).table)
+    fold_metrics = {f: pooled_metrics({f: fc}, methods) for f, fc in read.items()}
+    metrics = summarise(fold_metrics, pooled_metrics(read, methods))
+    protocol = {f: fc.table[fc.table["draw"] == 0].drop(columns="draw") for f, fc in read.items()}
+    paper = summarise(
+        {f: table_metrics(t) for f, t in protocol.items()},
+        table_metrics(pd.concat(list(protocol.values()), ignore_index=True)),
+    )
+    metrics["paper_protocol"] = paper
+    metrics["verdict"] = verdict(read, methods, cfg, seed)
+    with atomic_dir(predictions_dir) as tmp:
+        for f, t in protocol.items():
+            t.to_csv(tmp / f"{f}.csv", index=False, float_format="%.6f")
+    write_json(metrics_path, metrics)
     return metrics
 
 
-def evaluate_horizon(horizon_dir: Path, folds: list[str], out_path: Path, nav_frame: bool) -> dict:
+def horizon_file(folder: Path, fold: str, seed: int, setup: str = "configured") -> Path:
+    """Return the path of a fold x seed long-outage forecasts file written by the train stage."""
+    return forecast_file(folder, fold, seed, setup)
+
+
+def read_horizon(folder: Path, fold: str, seeds: list[int], paper_seeds: list[int]) -> dict[str, pd.DataFrame]:
+    """Return {method: long-outage table of that method alone}: a network's seeds stacked with a seed column,
+    the ensemble the mean of the seeds' forecasts at every step (each seed fed back its own)."""
+    front_columns = None
+    per_setup = {}
+    for setup, method, group in (("configured", MODEL, seeds), ("paper", PAPER, paper_seeds)):
+        tables = []
+        for s in group:
+            path = horizon_file(folder, fold, s, setup)
+            if not path.exists():
+                raise InputError(f"{path}: missing; run the train stage (dvc repro) for fold {fold}")
+            tables.append(pd.read_csv(path))
+        if tables:
+            per_setup[method] = tables
+    base = per_setup[MODEL][0]
+    front_columns = [c for c in base.columns if c not in sum((columns(m) for m in methods_of(base)), [])]
+    out = {m: base[front_columns + columns(m)] for m in methods_of(base) if m not in (MODEL,)}
+    ensemble = np.mean([t[columns(MODEL)].to_numpy() for t in per_setup[MODEL]], axis=0)
+    out[ENSEMBLE] = pd.concat([base[front_columns], pd.DataFrame(ensemble, columns=columns(ENSEMBLE))], axis=1)
+    for method, tables in per_setup.items():
+        out[method] = pd.concat(
+            [t[front_columns + columns(method)].assign(seed=i) for i, t in enumerate(tables)], ignore_index=True
+        )
+    return out
+
+
+def evaluate_horizon(
+    horizon_dir: Path, folds: list[str], seeds: list[int], paper_seeds: list[int], out_path: Path, nav_frame: bool
+) -> dict:
     """Write horizon.json from the folds' long-outage forecasts: pooled curves per method, and per fold; return it.
 
     `nav_frame`: the GT attitude is exact (simulated missions), so the horizontal position error is meaningful.
     """
-    tables = {f: pd.read_csv(Path(horizon_dir) / f"{f}.csv") for f in folds}
-    pooled = horizon_metrics(pd.concat(list(tables.values()), ignore_index=True), nav_frame)
+    read = {f: read_horizon(horizon_dir, f, seeds, paper_seeds) for f in folds}
+    order = [MODEL, ENSEMBLE, PAPER] + [m for m in next(iter(read.values())) if m not in (MODEL, ENSEMBLE, PAPER)]
+    methods = [m for m in order if m in next(iter(read.values()))]
+    pooled = {
+        m: horizon_metrics(pd.concat([t[m] for t in read.values()], ignore_index=True), nav_frame) for m in methods
+    }
+    folds_out = {}
+    for f, tables in read.items():
+        curves = {m: horizon_metrics(tables[m], nav_frame=False) for m in methods}
+        folds_out[f] = {
+            "outages": curves[MA]["outages"],
+            "methods": {m: {"rmse": curves[m]["methods"][m]["rmse"]} for m in methods},
+        }
     out = {
-        **pooled,
+        "steps": pooled[MA]["steps"],
+        "outages": sum(f["outages"] for f in folds_out.values()),
+        "elapsed_s": pooled[MA]["elapsed_s"],
+        "methods": {m: pooled[m]["methods"][m] for m in methods},
         "nav_frame": nav_frame,
-        "folds": {
-            f: {"outages": m["outages"], "methods": {k: {"rmse": v["rmse"]} for k, v in m["methods"].items()}}
-            for f, m in ((f, horizon_metrics(t, nav_frame=False)) for f, t in tables.items())
-        },
+        "folds": folds_out,
     }
     write_json(out_path, out)
     return out

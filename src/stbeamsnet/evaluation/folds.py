@@ -1,8 +1,8 @@
-"""The train stage's fold: train ST-BeamsNet, forecast the test mission's outages with every method.
+"""The train stage's fold x seed: train ST-BeamsNet, forecast the test mission's outages with every method.
 
-The fold also forecasts the test mission under long outages (the horizon evaluation) and exports its
-model for onboard use (model.export). Used by the DVC train stage (outs at fixed paths) and by Hydra
-sweeps (outs in the sweep's folder).
+The forecasts cover every test noise draw. The fold also forecasts the test mission under long outages
+(the horizon evaluation) and exports its model for onboard use (model.export). Used by the DVC train
+stage (outs at fixed paths) and by Hydra sweeps (outs in the sweep's folder).
 """
 
 from __future__ import annotations
@@ -15,9 +15,10 @@ import pandas as pd
 import torch
 
 from stbeamsnet import tracking
+from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import select
-from stbeamsnet.data.split import Fold, fold_samples
-from stbeamsnet.evaluation.forecasts import horizon_table, method_forecasts, predictions_table, table_metrics
+from stbeamsnet.data.split import Fold, fold_samples, newest_imu
+from stbeamsnet.evaluation.forecasts import draw_predictions, horizon_table, table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.io import atomic_file, write_json
 from stbeamsnet.model.export import export_torchscript
@@ -28,9 +29,37 @@ from stbeamsnet.model.training import TrainConfig, fit
 @dataclass(frozen=True)
 class FoldOutputs:
     model_dir: Path  # checkpoints: best.ckpt (the model), last.ckpt (resume); model.ts (onboard export)
-    predictions: Path  # <fold>.csv
-    metrics: Path  # <fold>.json
-    horizon: Path | None = None  # <fold>.csv: forecasts of the test mission under long outages
+    forecasts: Path  # every method's forecasts of the test outages under every noise draw
+    metrics: Path  # their metrics (this seed, all draws)
+    horizon: Path | None = None  # forecasts of the test mission under long outages, every draw
+
+    @classmethod
+    def under(cls, root: Path, paths, fold: str, seed: int, setup: str = "configured") -> FoldOutputs:
+        """Return the outputs of one fold x seed under `root` (the repository, or a sweep job's folder)."""
+        name = f"seed{seed}" if setup == "configured" else f"{setup}_seed{seed}"
+        return cls(
+            model_dir=root / paths.models / fold / name,
+            forecasts=root / paths.forecasts / fold / f"{name}.csv",
+            metrics=root / paths.fold_metrics / fold / f"{name}.json",
+            horizon=root / paths.horizon / fold / f"{name}.csv",
+        )
+
+
+@dataclass(frozen=True)
+class FoldRun:
+    """What one train stage entry trains and scores: a fold's network of one setup and seed."""
+
+    fold: Fold
+    seed: int  # the training seed
+    method: str  # MODEL, or PAPER for the paper's setup
+    model: ModelConfig
+    train: TrainConfig
+    noise: NoiseConfig  # the unit under test: the fresh training draws and the test draws
+    draws: int  # test noise draws (evaluate.noise_draws)
+    draw_seed: int  # the seed of the test draws (the configuration's seed), never a training one
+    imu_len: int  # IMU samples the network sees (train.imu_intervals DVL intervals)
+    train_on: str = "all"
+    horizon_s: int = 30
 
 
 @dataclass(frozen=True)
@@ -58,70 +87,82 @@ def one_thread():
 
 
 def run_fold(
-    samples: dict,
-    fold: Fold,
-    stats: dict,
-    model: ModelConfig,
-    train: TrainConfig,
-    seed: int,
-    train_on: str,
-    outputs: FoldOutputs,
-    track: Tracking | None,
-    progress: bool = True,
-    horizon_s: int = 30,
+    samples: dict, run: FoldRun, stats: dict, outputs: FoldOutputs, track: Tracking | None, progress: bool = True
 ) -> dict:
-    """Train one fold, write its predictions, metrics, long-outage forecasts and onboard model, log it to MLflow;
-    return its metrics."""
-    train_s, val_s, test_s = fold_samples(samples, fold, train_on)
-    check_config(model, imu_len=train_s["imu"].shape[1], dvl_len=train_s["dvl_past"].shape[1])
+    """Train one fold x seed, write its forecasts under every noise draw, their metrics, its long-outage forecasts
+    and its onboard model, log it to MLflow; return the metrics."""
+    fold = run.fold
+    train_s, val_s, test_s = fold_samples(samples, fold, run.train_on, run.imu_len)
+    check_config(run.model, imu_len=train_s["imu"].shape[1], dvl_len=train_s["dvl_past"].shape[1])
     logger, run_id, mlflow_client = False, None, None
     if track is not None:
         from lightning.pytorch.loggers import MLFlowLogger
 
         mlflow_client = tracking.client(track.uri)
         exp_id = tracking.experiment_id(mlflow_client, track.experiment)
-        parent = tracking.parent_run(mlflow_client, exp_id, track.params, fold.name, track.parent_name)
+        entry = f"{fold.name}/{run.method}/{run.seed}"
+        parent = tracking.parent_run(mlflow_client, exp_id, track.params, entry, track.parent_name)
+        params = {
+            **track.params,
+            "fold": fold.name,
+            "seed": run.seed,
+            "method": run.method,
+            "git_commit": tracking.git_commit(),
+        }
         run_id = tracking.child_run(
             mlflow_client,
             exp_id,
             parent,
-            f"fold {fold.name}",
-            {**track.params, "fold": fold.name, "git_commit": tracking.git_commit()},
+            f"fold {fold.name} {run.method} seed {run.seed}",
+            params,
+            tags={tracking.ENTRY: entry},
         )
         logger = MLFlowLogger(
             experiment_name=track.experiment, tracking_uri=tracking.tracking_uri(track.uri), run_id=run_id
         )
     module = fit(
-        train_s, val_s, stats, model, train, seed, ckpt_dir=outputs.model_dir, logger=logger, progress=progress
+        train_s,
+        val_s,
+        stats,
+        run.model,
+        run.train,
+        run.seed,
+        ckpt_dir=outputs.model_dir,
+        logger=logger,
+        progress=progress,
+        noise=run.noise,
     )
-    table = predictions_table(test_s, method_forecasts(module, test_s))
-    with atomic_file(outputs.predictions) as f:
+    table = draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method)
+    with atomic_file(outputs.forecasts) as f:
         table.to_csv(f, index=False, float_format="%.6f")
-    metrics = table_metrics(pd.read_csv(outputs.predictions))
+    metrics = table_metrics(pd.read_csv(outputs.forecasts).drop(columns="draw"))
     write_json(outputs.metrics, metrics)
     curves = None
     with one_thread():
         if outputs.horizon is not None:
-            long = horizon_table(module, select(samples, samples["mission"] == fold.test), horizon_s)
+            mission = newest_imu(select(samples, samples["mission"] == fold.test), run.imu_len)
+            long = horizon_table(module, mission, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method)
             with atomic_file(outputs.horizon) as f:
                 long.to_csv(f, index=False, float_format="%.6f")
             curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
-        export_torchscript(module, outputs.model_dir / "model.ts", {"fold": fold.name, "fit_missions": list(fold.fit)})
+        meta = {"fold": fold.name, "fit_missions": list(fold.fit), "seed": run.seed, "method": run.method}
+        export_torchscript(module, outputs.model_dir / "model.ts", meta)
     if track is not None:
         from stbeamsnet.plots import forecast_figure
 
         tracking.log_metrics(mlflow_client, run_id, metrics, prefix="test.")
         if curves is not None:
             tracking.log_curves(mlflow_client, run_id, curves, prefix="horizon.")
-        figure = outputs.predictions.with_suffix(".png")
-        forecast_figure(table, fold.name, figure)
-        for path in (
-            outputs.predictions,
+        figure = outputs.forecasts.with_suffix(".png")
+        forecast_figure(table[table["draw"] == 0].drop(columns="draw"), f"{fold.name} (seed {run.seed})", figure)
+        artifacts = (
+            outputs.forecasts,
             figure,
             outputs.model_dir / "best.ckpt",
             outputs.model_dir / "model.ts",
             outputs.horizon,
-        ):
+        )
+        for path in artifacts:
             if path is not None and path.exists():
                 mlflow_client.log_artifact(run_id, str(path))
         figure.unlink(missing_ok=True)

@@ -2,6 +2,10 @@
 
 All are forecasters of one signature (evaluation.baselines); an outage of several epochs is forecast
 recursively by each (horizon.recursive_forecast). The tables they fill have the columns of `names`.
+
+The test mission is forecast under several independent DVL noise realisations (inference only): draw
+0 is the dataset's own, the paper's protocol; draw d >= 1 passes the clean past vectors through the
+unit under test again, with a generator of (seed, mission, d) that no training ever sees.
 """
 
 from __future__ import annotations
@@ -9,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from stbeamsnet.data.beams import NoiseConfig, redraw_past
+from stbeamsnet.data.dataset import draw_rng
 from stbeamsnet.evaluation.baselines import BASELINES, Forecaster
 from stbeamsnet.evaluation.horizon import long_outages, oracle, outage_steps, recursive_forecast
 from stbeamsnet.evaluation.metrics import speed_metrics
@@ -21,52 +27,90 @@ def network(module) -> Forecaster:
     return lambda batch: forecast(module, batch["imu"], batch["dvl_past"])
 
 
-def forecasters(module, test: dict, step: np.ndarray) -> dict[str, Forecaster]:
-    """Return every method as a forecaster of the scored samples: ST-BeamsNet first, the baselines, the oracle last."""
-    return {MODEL: network(module), **BASELINES, ORACLE: oracle(test, step)}
+def forecasters(module, test: dict, step: np.ndarray, name: str = MODEL) -> dict[str, Forecaster]:
+    """Return every method as a forecaster of the scored samples: the network (as `name`) first, the baselines,
+    the oracle last."""
+    return {name: network(module), **BASELINES, ORACLE: oracle(test, step)}
 
 
-def method_forecasts(module, test: dict, step: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Return every method's forecasts (N, 3) of the test samples, ST-BeamsNet first and the oracle last.
+def method_forecasts(module, test: dict, step: np.ndarray | None = None, name: str = MODEL) -> dict[str, np.ndarray]:
+    """Return every method's forecasts (N, 3) of the test samples, the network first and the oracle last.
 
     Samples of consecutive epochs form one outage, forecast recursively; `step` (each sample's step in
     its outage) defaults to the runs of consecutive epochs in `test`.
     """
     step = outage_steps(test["mission"], test["epoch"]) if step is None else step
     return {
-        name: recursive_forecast(f, test["imu"], test["dvl_past"], step)
-        for name, f in forecasters(module, test, step).items()
+        method: recursive_forecast(f, test["imu"], test["dvl_past"], step)
+        for method, f in forecasters(module, test, step, name).items()
     }
 
 
-def predictions_table(test: dict, forecasts: dict[str, np.ndarray]) -> pd.DataFrame:
-    """Return the predictions table: mission, t_s, the true vector, then each method's vector."""
+def noise_draws(test: dict, noise: NoiseConfig, draws: int, seed: int) -> list[dict]:
+    """Return the test samples under `draws` noise realisations: draw 0 as they are, draw d >= 1 with every
+    past vector measured afresh from its clean value."""
+    out = [test]
+    for d in range(1, draws):
+        past = np.array(test["dvl_past"])
+        for mission in np.unique(test["mission"]):
+            rows = test["mission"] == mission
+            past[rows] = redraw_past(test["dvl_past_clean"][rows], noise, draw_rng(seed, str(mission), d))
+        out.append({**test, "dvl_past": past})
+    return out
+
+
+def draw_predictions(module, test: dict, noise: NoiseConfig, draws: int, seed: int, name: str = MODEL) -> pd.DataFrame:
+    """Return the predictions table of every method under each noise draw, one after the other, with a draw column."""
+    drawn = noise_draws(test, noise, draws, seed)
+    tables = [predictions_table(t, method_forecasts(module, t, name=name), draw=d) for d, t in enumerate(drawn)]
+    return pd.concat(tables, ignore_index=True)
+
+
+def predictions_table(test: dict, forecasts: dict[str, np.ndarray], draw: int | None = None) -> pd.DataFrame:
+    """Return the predictions table: mission, t_s (and the noise draw), the true vector, then each method's vector."""
     table = {"mission": test["mission"], "t_s": test["t_s"]}
+    if draw is not None:
+        table["draw"] = np.full(len(test["t_s"]), draw)
     table.update({c: test["target"][:, i].astype(np.float64) for i, c in enumerate(true_columns())})
     for name, v in forecasts.items():
         table.update({c: v[:, i] for i, c in enumerate(columns(name))})
     return pd.DataFrame(table)
 
 
-def horizon_table(module, mission_samples: dict, max_s: int) -> pd.DataFrame:
-    """Return every method's forecasts of one mission's long outages: one row per outage and step (1..max_s),
-    with the interval, the GT attitude and the true vector of each step."""
+def horizon_table(
+    module,
+    mission_samples: dict,
+    max_s: int,
+    noise: NoiseConfig | None = None,
+    draws: int = 1,
+    seed: int = 0,
+    name: str = MODEL,
+) -> pd.DataFrame:
+    """Return every method's forecasts of one mission's long outages: one row per noise draw, outage and step
+    (1..max_s), with the interval, the GT attitude and the true vector of each step.
+
+    Between draws only the n vectors measured before each outage differ: the recursion never reads the rest.
+    """
     outages = long_outages(mission_samples, max_s)
-    forecasts = predictions_table(outages, method_forecasts(module, outages, outages["step"]))
     roll, pitch, yaw = outages["attitude"].T
-    front = pd.DataFrame(
-        {
-            "mission": outages["mission"],
-            "outage": outages["outage"],
-            "step": outages["step"] + 1,
-            "t_s": outages["t_s"],
-            "dt_s": outages["dt_s"],
-            "gt_roll": roll,
-            "gt_pitch": pitch,
-            "gt_yaw": yaw,
-        }
-    )
-    return pd.concat([front, forecasts.drop(columns=["mission", "t_s"])], axis=1)
+    tables = []
+    for d, drawn in enumerate(noise_draws(outages, noise, draws, seed) if draws > 1 else [outages]):
+        forecasts = predictions_table(drawn, method_forecasts(module, drawn, outages["step"], name))
+        front = pd.DataFrame(
+            {
+                "mission": outages["mission"],
+                "outage": outages["outage"],
+                "draw": np.full(len(roll), d),
+                "step": outages["step"] + 1,
+                "t_s": outages["t_s"],
+                "dt_s": outages["dt_s"],
+                "gt_roll": roll,
+                "gt_pitch": pitch,
+                "gt_yaw": yaw,
+            }
+        )
+        tables.append(pd.concat([front, forecasts.drop(columns=["mission", "t_s"])], axis=1))
+    return pd.concat(tables, ignore_index=True)
 
 
 def table_metrics(table: pd.DataFrame) -> dict[str, dict]:

@@ -91,8 +91,13 @@ def long_outages(samples: dict[str, np.ndarray], max_s: int) -> dict[str, np.nda
 
 
 def outage_keys(table: pd.DataFrame) -> np.ndarray:
-    """Return one key per row naming its outage: mission/outage number."""
-    return (table["mission"].astype(str) + "/" + table["outage"].astype(str)).to_numpy()
+    """Return one key per row naming its outage: mission/outage number, and its noise draw and training seed
+    when the table has them."""
+    key = table["mission"].astype(str) + "/" + table["outage"].astype(str)
+    for extra in ("draw", "seed"):
+        if extra in table:
+            key = key + "/" + table[extra].astype(str)
+    return key.to_numpy()
 
 
 def _per_outage_cumsum(values: np.ndarray, outage_key: np.ndarray) -> np.ndarray:
@@ -135,7 +140,7 @@ def horizon_metrics(table: pd.DataFrame, nav_frame: bool) -> dict:
     elapsed = _per_outage_cumsum(table["dt_s"].to_numpy(), outage_keys(table))
     out = {
         "steps": [int(s) for s in steps],
-        "outages": int(np.sum(step == 1)),
+        "outages": len(set(outage_keys(table[["mission", "outage"]])[step == 1])),
         "elapsed_s": [float(np.mean(elapsed[step == s])) for s in steps],
     }
     names = {"speed": "rmse", "distance": "distance_rms_m", "position": "position_rms_m"}

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Sampler, TensorDataset
 
+from stbeamsnet.data.beams import NoiseConfig, redraw_past
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
 from stbeamsnet.model.network import ModelConfig, STBeamsNet
@@ -32,21 +33,49 @@ warnings.filterwarnings("ignore", message=r".*smaller than the logging interval.
 warnings.filterwarnings("ignore", message=r".*LeafSpec.*")
 
 
-# Fused: one kernel updates every parameter, the same Adam rule as the per-tensor loop but not the same
-# last bits; benchmarks/speed.py measures the step faster with it. Part of every run's fingerprint.
-OPTIMIZER = {"name": "Adam", "fused": True}
+# Fused: one kernel updates every parameter, the same Adam(W) rule as the per-tensor loop but not the
+# same last bits; benchmarks/speed.py measures the step faster with it. Part of every run's fingerprint.
+FUSED = True
+
+
+OPTIMIZERS = ("adam", "adamw")
+SCHEDULES = ("constant", "onecycle", "cosine")
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     fold: str = "all"  # a test mission, or all
-    lr: float = 1e-3  # Adam
+    seeds: tuple[int, ...] = (42, 43, 44)  # one model per seed; their mean forecast is the ensemble
+    setup: str = "configured"  # configured: model.* and train.*; paper: paper_setup.* (the paper's row)
+    lr: float = 1e-3  # peak learning rate
     batch_size: int = 64
     max_epochs: int = 12
     patience: int = 4  # epochs without a better validation loss before stopping
     threads: int = 2  # torch intra-op threads (CPU)
     resume: bool = True  # continue an interrupted fold from its last checkpoint
     target: str = "residual"  # residual: v - MA(past) normalised; velocity: v normalised
+    fresh_noise: bool = True  # a fresh DVL noise draw on the fit samples' past vectors every epoch
+    imu_intervals: int = 3  # DVL intervals of IMU the network sees, the newest ones (the paper: 1)
+    optimizer: str = "adamw"  # adam | adamw
+    weight_decay: float = 0.01  # AdamW's decoupled weight decay (adam: L2 in the gradient)
+    schedule: str = "onecycle"  # constant | onecycle | cosine, over max_epochs
+
+
+def check_train(cfg: TrainConfig) -> None:
+    """Raise ConfigError naming the train.* key whose value no training can use."""
+    if cfg.optimizer not in OPTIMIZERS:
+        raise ConfigError(f"train.optimizer must be one of {', '.join(OPTIMIZERS)}, got {cfg.optimizer!r}")
+    if cfg.schedule not in SCHEDULES:
+        raise ConfigError(f"train.schedule must be one of {', '.join(SCHEDULES)}, got {cfg.schedule!r}")
+    if cfg.setup not in ("configured", "paper"):
+        raise ConfigError(f"train.setup must be 'configured' or 'paper', got {cfg.setup!r}")
+    if not cfg.seeds or len(set(cfg.seeds)) != len(cfg.seeds):
+        raise ConfigError(f"train.seeds must be a list of distinct seeds, got {list(cfg.seeds)}")
+    for key in ("batch_size", "max_epochs", "patience", "threads", "imu_intervals"):
+        if getattr(cfg, key) < 1:
+            raise ConfigError(f"train.{key} must be >= 1, got {getattr(cfg, key)}")
+    if cfg.lr <= 0 or cfg.weight_decay < 0:
+        raise ConfigError(f"train.lr must be > 0 and train.weight_decay >= 0, got {cfg.lr} and {cfg.weight_decay}")
 
 
 def residual_stats(target: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[float]]:
@@ -56,10 +85,19 @@ def residual_stats(target: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[f
 
 
 class ForecastModule(L.LightningModule):
-    """ST-BeamsNet with its normalisation, MSE loss and Adam."""
+    """ST-BeamsNet with its normalisation, MSE loss, Adam or AdamW and a learning-rate schedule."""
 
     def __init__(
-        self, model: dict, stats: dict, imu_len: int, dvl_len: int, lr: float = 1e-3, target: str = "residual"
+        self,
+        model: dict,
+        stats: dict,
+        imu_len: int,
+        dvl_len: int,
+        lr: float = 1e-3,
+        target: str = "residual",
+        optimizer: str = "adam",
+        weight_decay: float = 0.0,
+        schedule: str = "constant",
     ):
         super().__init__()
         self.save_hyperparameters()
@@ -98,13 +136,22 @@ class ForecastModule(L.LightningModule):
         self.log("val_loss", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(batch[0]))
 
     def configure_optimizers(self):
-        return torch.optim.Adam(self.parameters(), lr=self.hparams.lr, fused=OPTIMIZER["fused"])
+        hp = self.hparams
+        kind = torch.optim.AdamW if hp.optimizer == "adamw" else torch.optim.Adam
+        optimizer = kind(self.parameters(), lr=hp.lr, weight_decay=hp.weight_decay, fused=FUSED)
+        if hp.schedule == "onecycle":  # warm up, then anneal, over every step the trainer will take
+            steps = int(self.trainer.estimated_stepping_batches)
+            scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=hp.lr, total_steps=steps)
+            return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+        if hp.schedule == "cosine":
+            scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=self.trainer.max_epochs)
+            return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "epoch"}}
+        return optimizer
 
 
 def _tensors(samples: dict[str, np.ndarray]) -> TensorDataset:
-    return TensorDataset(
-        *(torch.from_numpy(np.ascontiguousarray(samples[k], dtype=np.float32)) for k in ("imu", "dvl_past", "target"))
-    )
+    # Copies, never views: the fresh noise draws overwrite the past vectors in place, not the caller's arrays.
+    return TensorDataset(*(torch.tensor(samples[k], dtype=torch.float32) for k in ("imu", "dvl_past", "target")))
 
 
 class EpochShuffle(Sampler):
@@ -125,18 +172,47 @@ class EpochShuffle(Sampler):
 
 
 class WindowsDataModule(L.LightningDataModule):
-    """Shuffled batches of the fit samples, ordered batches of the validation samples."""
+    """Shuffled batches of the fit samples, ordered batches of the validation samples.
 
-    def __init__(self, train: dict[str, np.ndarray], val: dict[str, np.ndarray], batch_size: int, seed: int):
+    With `noise`, the fit samples' past vectors are drawn afresh from their clean versions before every
+    epoch, from (seed, epoch) alone: the noise model is known, and one fixed draw lets the network learn
+    that draw instead of the noise.
+    """
+
+    def __init__(
+        self,
+        train: dict[str, np.ndarray],
+        val: dict[str, np.ndarray],
+        batch_size: int,
+        seed: int,
+        noise: NoiseConfig | None = None,
+    ):
         super().__init__()
-        self.train, self.val, self.batch_size, self.seed = train, val, batch_size, seed
+        self.train, self.val, self.batch_size, self.seed, self.noise = train, val, batch_size, seed, noise
+        self.fit_data = None
 
     def train_dataloader(self):
-        data = _tensors(self.train)
-        return DataLoader(data, batch_size=self.batch_size, sampler=EpochShuffle(len(data), self.seed))
+        self.fit_data = _tensors(self.train)
+        return DataLoader(
+            self.fit_data, batch_size=self.batch_size, sampler=EpochShuffle(len(self.fit_data), self.seed)
+        )
 
     def val_dataloader(self):
         return DataLoader(_tensors(self.val), batch_size=1024)
+
+    def redraw(self, epoch: int) -> None:
+        """Replace the fit samples' past vectors by the draw of `epoch` (in place: the loader holds the tensor)."""
+        if self.noise is None or self.fit_data is None:
+            return
+        rng = np.random.default_rng([self.seed, epoch, 1])
+        self.fit_data.tensors[1].copy_(torch.from_numpy(redraw_past(self.train["dvl_past_clean"], self.noise, rng)))
+
+
+class FreshNoise(L.Callback):
+    """Draws the fit samples' DVL noise anew at the start of every epoch (WindowsDataModule.redraw)."""
+
+    def on_train_epoch_start(self, trainer, pl_module):
+        trainer.datamodule.redraw(trainer.current_epoch)
 
 
 def fit(
@@ -151,11 +227,13 @@ def fit(
     logger=False,
     max_epochs: int | None = None,
     progress: bool = True,
+    noise: NoiseConfig | None = None,
 ) -> ForecastModule:
     """Return the module trained on `train`, early-stopped on `val`, with its best weights loaded.
 
     With `ckpt_dir`, `last.ckpt` there is rewritten every epoch and `best.ckpt` holds the best
     validation loss; with `cfg.resume` an existing `last.ckpt` is continued rather than restarted.
+    With `cfg.fresh_noise`, `noise` (the unit under test) redraws the fit samples' past vectors every epoch.
     """
     torch.set_num_threads(cfg.threads)
     L.seed_everything(seed, workers=True, verbose=False)
@@ -167,13 +245,17 @@ def fit(
         dvl_len=train["dvl_past"].shape[1],
         lr=cfg.lr,
         target=cfg.target,
+        optimizer=cfg.optimizer,
+        weight_decay=cfg.weight_decay,
+        schedule=cfg.schedule,
     )
     stop = L.pytorch.callbacks.EarlyStopping(monitor="val_loss", patience=cfg.patience, mode="min")
-    all_callbacks = [stop, *callbacks]
+    redraws = noise if cfg.fresh_noise else None
+    all_callbacks = [stop, *([FreshNoise()] if redraws is not None else []), *callbacks]
     resume_from = None
     if ckpt_dir is not None:
         ckpt_dir = Path(ckpt_dir)
-        _forget_other_runs(ckpt_dir, fingerprint(train, val, model, cfg, seed))
+        _forget_other_runs(ckpt_dir, fingerprint(train, val, model, cfg, seed, redraws))
         best = L.pytorch.callbacks.ModelCheckpoint(
             dirpath=ckpt_dir,
             filename="best",
@@ -198,21 +280,24 @@ def fit(
         num_sanity_val_steps=0,
         log_every_n_steps=1,
     )
-    trainer.fit(module, WindowsDataModule(train, val, cfg.batch_size, seed), ckpt_path=resume_from)
+    trainer.fit(module, WindowsDataModule(train, val, cfg.batch_size, seed, redraws), ckpt_path=resume_from)
     if ckpt_dir is not None and (ckpt_dir / "best.ckpt").exists():
         module = load_module(ckpt_dir / "best.ckpt")
     return module.cpu().eval()
 
 
-def fingerprint(train: dict, val: dict, model: ModelConfig, cfg: TrainConfig, seed: int) -> str:
-    """Return a hash of everything that determines a training run (not threads, resume or fold)."""
+def fingerprint(
+    train: dict, val: dict, model: ModelConfig, cfg: TrainConfig, seed: int, noise: NoiseConfig | None = None
+) -> str:
+    """Return a hash of everything that determines a training run (not threads, resume, fold, seed list or setup)."""
     run = [
         asdict(model),
-        asdict(replace(cfg, threads=0, resume=False, fold="")),
+        asdict(replace(cfg, threads=0, resume=False, fold="", seeds=(), setup="")),
         seed,
-        OPTIMIZER,
+        FUSED,
         digest(train),
         digest(val),
+        asdict(noise) if noise is not None else None,
     ]
     return hashlib.sha256(json.dumps(run, sort_keys=True).encode()).hexdigest()
 

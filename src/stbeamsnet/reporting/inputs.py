@@ -58,6 +58,11 @@ class ReportPaths:
         """Return the path of the distance-error-against-outage-length figure."""
         return self.figures / "outage_distance.png"
 
+    @property
+    def improvement_figure(self) -> Path:
+        """Return the path of the per-fold improvement-over-MA figure (with CI bars)."""
+        return self.figures / "fold_improvement.png"
+
 
 @dataclass(frozen=True)
 class Inputs:

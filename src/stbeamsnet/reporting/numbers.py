@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from stbeamsnet.evaluation.metrics import speed_errors
-from stbeamsnet.names import MA, MODEL, ORACLE, columns, true_columns
+from stbeamsnet.names import MA, MODEL, NETWORKS, ORACLE, columns, true_columns
 
 # (key, label, decimals, higher is better): the rows of the paper's Table 2.
 METRICS = (
@@ -45,9 +45,10 @@ def fmt(value, decimals: int) -> str:
 
 
 def methods(metrics: dict) -> list[str]:
-    """Return the methods of metrics.json: ST-BeamsNet first, MA second, the others in file order."""
+    """Return the methods of metrics.json: the networks first, MA next, the others in file order."""
     names = list(metrics["overall"])
-    return [m for m in (MODEL, MA) if m in names] + [m for m in names if m not in (MODEL, MA)]
+    first = [m for m in (*NETWORKS, MA) if m in names]
+    return first + [m for m in names if m not in first]
 
 
 def gain(value: float, reference: float, higher_is_better: bool) -> float:

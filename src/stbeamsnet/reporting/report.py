@@ -13,8 +13,17 @@ import pandas as pd
 
 from stbeamsnet.config import simulated_missions
 from stbeamsnet.io import atomic_dir, atomic_file, write_json
-from stbeamsnet.names import MA, MODEL, ORACLE, label
-from stbeamsnet.plots import curves_figure, density_grid, error_density_figure, kde, speed, trace_figure
+from stbeamsnet.names import MA, MODEL, NETWORKS, ORACLE, label
+from stbeamsnet.plots import (
+    curves_figure,
+    density_grid,
+    error_density_figure,
+    improvement_figure,
+    kde,
+    speed,
+    trace_figure,
+)
+from stbeamsnet.reporting import verdict
 from stbeamsnet.reporting.context import data_section, provenance_section, tuning_section
 from stbeamsnet.reporting.inputs import Inputs, ReportPaths
 from stbeamsnet.reporting.numbers import comparison, error_stats, methods, pooled, pooled_errors
@@ -32,10 +41,9 @@ from stbeamsnet.reporting.sections import (
 )
 
 
-def build(
-    inputs: Inputs, density_figure: Path | None, traces: dict[str, Path], horizon_figures: dict[str, Path] | None = None
-) -> list[Block]:
-    """Return the report's blocks, in reading order; `horizon_figures` holds "rmse" and "distance"."""
+def build(inputs: Inputs, figures: dict[str, Path], traces: dict[str, Path]) -> list[Block]:
+    """Return the report's blocks, in reading order; `figures` may hold "density", "improvement", "rmse" (against
+    the horizon) and "distance"."""
     params = inputs.params or {}
     raw = params.get("data", {}).get("raw_dir")
     about = [f"{params['profile_name']} profile"] if params.get("profile_name") else []
@@ -45,14 +53,15 @@ def build(
     title = "ST-BeamsNet: forecasts during complete DVL outages" + (f" ({', '.join(about)})" if about else "")
     names = methods(inputs.metrics)
     stats = error_stats(inputs.predictions, names)
-    figures = horizon_figures or {}
     return (
         [heading(title, level=1)]
         + headline(inputs.metrics, inputs.predictions)
+        + verdict.headline(inputs.metrics)
         + table2(inputs.metrics)
+        + verdict.section(inputs.metrics, figures.get("improvement"))
         + noise_floor_section(inputs.metrics)
         + folds_table(inputs.metrics, inputs.predictions)
-        + density_section(stats, shown_methods(names), density_figure)
+        + density_section(stats, shown_methods(names), figures.get("density"))
         + trace_section(traces)
         + horizon_section(inputs.horizon, names, figures.get("rmse"))
         + cost_section(inputs.horizon, names, figures.get("distance"))
@@ -139,31 +148,38 @@ def write_horizon_figures(inputs: Inputs, paths: ReportPaths) -> dict[str, Path]
     return {"rmse": rmse, "distance": distance}
 
 
-def write_figures(inputs: Inputs, paths: ReportPaths) -> tuple[Path, dict[str, Path]]:
-    """Write the density figure and one trace figure per test mission; return their paths."""
+def write_figures(inputs: Inputs, paths: ReportPaths) -> tuple[dict[str, Path], dict[str, Path]]:
+    """Write the density figure, the per-fold improvement figure and one trace figure per test mission; return
+    their paths."""
     names = methods(inputs.metrics)
     shown = shown_methods(names)
     stats = error_stats(inputs.predictions, shown)
-    density = error_density_figure(
-        pooled_errors(inputs.predictions, shown), density_legend(stats, shown), paths.density_figure
-    )
+    figures = {
+        "density": error_density_figure(
+            pooled_errors(inputs.predictions, shown), density_legend(stats, shown), paths.density_figure
+        )
+    }
+    gains = verdict.fold_gains(inputs.metrics)
+    if gains:
+        figures["improvement"] = improvement_figure(gains, {m: label(m) for m in gains}, paths.improvement_figure)
     traces = {}
+    traced = [m for m in names if m in (*NETWORKS, MA)]  # the forecasters; the rest crowd the figure
     labels = {m: label(m) for m in names}
     with atomic_dir(paths.traces) as tmp:
         for fold, t in inputs.predictions.items():
             truth = (inputs.truth or {}).get(fold)
-            trace_figure(t, fold, tmp / f"{fold}.png", names, labels, truth)
+            trace_figure(t, fold, tmp / f"{fold}.png", traced, labels, truth)
             traces[fold] = paths.traces / f"{fold}.png"
-    return density, traces
+    return figures, traces
 
 
 def write_report(inputs: Inputs, paths: ReportPaths) -> list[Path]:
     """Write report.md, report.html, their figures, the comparison metrics and the plot CSVs; return the paths."""
-    density, traces = write_figures(inputs, paths)
-    horizon_figures = write_horizon_figures(inputs, paths)
+    figures, traces = write_figures(inputs, paths)
+    figures.update(write_horizon_figures(inputs, paths))
     plots = write_plot_data(inputs, shown_methods(methods(inputs.metrics)), paths.plots)
     write_json(paths.comparison, comparison(inputs.metrics, inputs.predictions, inputs.horizon))
-    blocks = build(inputs, density, traces, horizon_figures)
+    blocks = build(inputs, figures, traces)
     with atomic_file(paths.markdown) as f:
         f.write(to_markdown(blocks, paths.markdown.parent))
     with atomic_file(paths.html) as f:
@@ -172,8 +188,7 @@ def write_report(inputs: Inputs, paths: ReportPaths) -> list[Path]:
         paths.markdown,
         paths.html,
         paths.comparison,
-        density,
+        *figures.values(),
         *traces.values(),
-        *horizon_figures.values(),
         *plots.values(),
     ]

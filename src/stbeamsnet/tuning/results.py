@@ -15,7 +15,7 @@ from optuna.trial import TrialState
 
 from stbeamsnet import tracking
 from stbeamsnet.errors import ConfigError, InputError
-from stbeamsnet.evaluation.forecasts import method_forecasts, predictions_table, table_metrics
+from stbeamsnet.evaluation.forecasts import draw_predictions, table_metrics
 from stbeamsnet.io import atomic_file, read_json, write_json
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.training import fit
@@ -99,15 +99,17 @@ def score_tuned(objective: Objective, model: ModelConfig, lr: float, test: dict,
         objective.seed,
         ckpt_dir=model_dir,
         progress=False,
+        noise=objective.noise,
     )
-    return table_metrics(predictions_table(test, method_forecasts(module, test)))
+    drawn = draw_predictions(module, test, objective.noise, objective.draws, objective.draw_seed)
+    return table_metrics(drawn.drop(columns="draw"))
 
 
 def check_inputs(paths: TuningPaths, fold: str) -> None:
     """Raise InputError when the train stage's metrics of the fold are missing."""
     if not paths.fold_metrics.exists():
         raise InputError(
-            f"{paths.fold_metrics}: missing; run the train stage of fold {fold} first (dvc repro train@{fold})"
+            f"{paths.fold_metrics}: missing; run the train stages of fold {fold} first (dvc repro evaluate)"
         )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.split import Fold
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.network import ModelConfig
@@ -35,8 +36,11 @@ class Objective:
     val: dict
     stats: dict
     model: ModelConfig  # the configured model: gamma and every key left out of the space
-    train_cfg: TrainConfig  # batch size, patience, target; lr when the space leaves it out
-    seed: int
+    train_cfg: TrainConfig  # batch size, patience, target, schedule; lr when the space leaves it out
+    seed: int  # the training seed of every trial (the first of train.seeds)
+    noise: NoiseConfig | None = None  # the unit under test: fresh training draws (train.fresh_noise), test draws
+    draws: int = 1  # test noise draws of the held-out score (evaluate.noise_draws)
+    draw_seed: int = 0  # their seed (the configuration's seed)
 
     @property
     def lengths(self) -> tuple[int, int]:
@@ -53,10 +57,10 @@ class TuningPaths:
     history_figure: Path
     importance_figure: Path
     model_dir: Path  # checkpoints of the tuned model
-    fold_metrics: Path  # the train stage's metrics of the fold (configured model, MA)
+    fold_metrics: Path  # the train stage's metrics of the fold's first seed (configured model, MA)
 
     @classmethod
-    def under(cls, tuning: Path, figures: Path, models: Path, fold_metrics: Path, fold: str) -> TuningPaths:
+    def under(cls, tuning: Path, figures: Path, models: Path, fold_metrics: Path, fold: str, seed: int) -> TuningPaths:
         """Return the stage's fixed paths."""
         tuning, figures = Path(tuning), Path(figures)
         return cls(
@@ -67,7 +71,7 @@ class TuningPaths:
             figures / "tuning_history.png",
             figures / "tuning_importance.png",
             Path(models) / "tuned",
-            Path(fold_metrics) / f"{fold}.json",
+            Path(fold_metrics) / fold / f"seed{seed}.json",
         )
 
 

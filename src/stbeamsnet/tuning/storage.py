@@ -19,7 +19,7 @@ import optuna
 
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
-from stbeamsnet.model.training import OPTIMIZER
+from stbeamsnet.model.training import FUSED
 from stbeamsnet.tuning.settings import Objective, TuneConfig
 
 
@@ -94,7 +94,18 @@ def study_name(tune: TuneConfig, objective: Objective) -> str:
         "max_epochs": tune.max_epochs,
         "prune": [tune.prune_startup_trials, tune.prune_warmup_epochs],
         "model": fixed,
-        "train": [None if tune.space.lr else t.lr, t.batch_size, t.patience, t.target, OPTIMIZER],
+        "train": [
+            None if tune.space.lr else t.lr,
+            t.batch_size,
+            t.patience,
+            t.target,
+            FUSED,
+            t.optimizer,
+            t.weight_decay,
+            t.schedule,
+            t.fresh_noise,
+            t.imu_intervals,
+        ],
         "seed": objective.seed,
         "data": [digest(objective.train), digest(objective.val)],
         "stats": objective.stats,

@@ -187,6 +187,7 @@ def run_trial(
                 max_epochs=tune.max_epochs,
                 progress=False,
                 callbacks=[history, PyTorchLightningPruningCallback(trial, monitor="val_loss")],
+                noise=objective.noise,
             )
             finite = [v for v in history.losses.values() if math.isfinite(v)]
             if finite:

@@ -1,0 +1,96 @@
+"""A train entry (fold x seed): what it reads of the test mission, and what its outputs hold."""
+
+import numpy as np
+import pandas as pd
+import torch
+
+from stbeamsnet.data.beams import NoiseConfig
+from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows, mission_seed
+from stbeamsnet.data.samples import concat
+from stbeamsnet.data.split import fit_stats, fold_samples, make_folds
+from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, run_fold
+from stbeamsnet.model.network import ModelConfig
+from stbeamsnet.model.training import TrainConfig
+from tables import mission_table
+
+MISSIONS = ["M1", "M2", "M3"]
+WINDOW = 10
+
+
+def make_samples() -> dict:
+    parts = [
+        build_windows(
+            mission_table(48, window=WINDOW, seed=i, offset=0.1 * i),
+            m,
+            DatasetConfig(),
+            OutageConfig(),
+            mission_seed(42, m),
+            window=WINDOW,
+        )
+        for i, m in enumerate(MISSIONS)
+    ]
+    return concat(parts)
+
+
+def train_entries(samples: dict, folder, seeds=(1, 2), draws: int = 3) -> dict[int, FoldOutputs]:
+    """Train fold M1 once per seed (fresh noise every epoch) and score it under `draws` noise draws."""
+    fold = make_folds(MISSIONS, ["M1"], 1)[0]
+    train, _, _ = fold_samples(samples, fold, "all")
+    stats = fit_stats(train["imu"], train["target"])
+    cfg = TrainConfig(batch_size=16, max_epochs=2, patience=5, threads=1, fresh_noise=True)
+    out = {}
+    for seed in seeds:
+        run = FoldRun(
+            fold=fold,
+            seed=seed,
+            method="st_beamsnet",
+            model=ModelConfig(D=8, h=2, ffe=16, b=1, k=1),
+            train=cfg,
+            noise=NoiseConfig(),
+            draws=draws,
+            draw_seed=42,
+            imu_len=2 * WINDOW,
+        )
+        outputs = FoldOutputs.under(folder, _Paths, "M1", seed)
+        outputs = FoldOutputs(outputs.model_dir, outputs.forecasts, outputs.metrics, horizon=None)
+        run_fold(samples, run, stats, outputs, track=None, progress=False)
+        out[seed] = outputs
+    return out
+
+
+class _Paths:
+    models, forecasts, fold_metrics, horizon = "models", "forecasts", "fold_metrics", "horizon"
+
+
+def test_no_seed_or_draw_learns_from_the_test_mission(tmp_path):
+    clean = make_samples()
+    poisoned = {k: v.copy() for k, v in clean.items()}
+    test = poisoned["mission"] == "M1"
+    unscored = test & ~poisoned["is_outage"]
+    for name in ("imu", "dvl_past", "dvl_past_clean", "target"):
+        poisoned[name][unscored] = np.nan  # never read at all
+    poisoned["target"][test & poisoned["is_outage"]] += 1.0  # read by the scoring alone
+    a = train_entries(clean, tmp_path / "a")
+    b = train_entries(poisoned, tmp_path / "b")
+    for seed in a:
+        wa = torch.load(a[seed].model_dir / "best.ckpt", weights_only=True)["state_dict"]
+        wb = torch.load(b[seed].model_dir / "best.ckpt", weights_only=True)["state_dict"]
+        assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+        fa, fb = pd.read_csv(a[seed].forecasts), pd.read_csv(b[seed].forecasts)
+        network = [c for c in fa.columns if c.startswith("st_beamsnet_")]
+        assert fa[network].equals(fb[network]) and fa[network].notna().all().all()
+        np.testing.assert_allclose(fb["vx_true"], fa["vx_true"] + 1.0, atol=1e-5)  # the scoring saw the shift
+
+
+def test_every_draw_is_scored_and_draw_0_is_the_datasets_own(tmp_path):
+    samples = make_samples()
+    outputs = train_entries(samples, tmp_path, seeds=(1,), draws=3)[1]
+    table = pd.read_csv(outputs.forecasts)
+    n = int((samples["is_outage"] & (samples["mission"] == "M1")).sum())
+    assert table["draw"].tolist() == [0] * n + [1] * n + [2] * n
+    test = fold_samples(samples, make_folds(MISSIONS, ["M1"], 1)[0], "all")[2]
+    draw0 = table[table["draw"] == 0]
+    np.testing.assert_allclose(draw0[["ma_vx", "ma_vy", "ma_vz"]], test["dvl_past"].mean(axis=1), atol=1e-5)
+    # Other draws measure the same clean vectors anew: MA moves, the truth does not.
+    assert not np.allclose(table[table["draw"] == 1]["ma_vx"], draw0["ma_vx"])
+    np.testing.assert_array_equal(table[table["draw"] == 2]["vx_true"].to_numpy(), draw0["vx_true"].to_numpy())
