@@ -32,10 +32,24 @@ ingest:
   - 10.8
   gyro_max_radps: 5.0
   speed_max_mps: 10.0
-  gyro_yaw_ratio_range:
-  - 0.25
-  - 4.0
-  min_yaw_rate_radps: 0.005
+  invalid_dvl: mask
+  dvl_sentinels_mps:
+  - -32.768
+  - -32768.0
+  dvl_sentinel_tol_mps: 0.0005
+  dvl_zero_mps: 0.01
+  moving_speed_mps: 0.3
+  dvl_max_jump_mps: 1.5
+  max_frozen_s: 2.0
+  max_saturated_s: 0.2
+  acc_norm_interval_range_mps2:
+  - 8.0
+  - 11.6
+  gyro_gt_ratio_range:
+  - 0.1
+  - 10.0
+  gyro_gt_window_s: 60.0
+  min_gt_rate_radps: 0.005
 dataset:
   n_past: 3
   train_on: all

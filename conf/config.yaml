@@ -41,8 +41,20 @@ ingest:                   # every threshold passes the nine real Snapir logs
   acc_norm_range_mps2: [8.8, 10.8]    # mean |ACC| is ~g at sea; ~1 means g, ~1000 mg
   gyro_max_radps: 5.0     # no AUV turns faster; a larger rate means deg/s
   speed_max_mps: 10.0     # no AUV is faster; a larger DVL or GT speed means cm/s or mm/s
-  gyro_yaw_ratio_range: [0.25, 4.0]   # RMS gyro z over RMS GT yaw rate; deg/s gives ~57
-  min_yaw_rate_radps: 0.005           # below this RMS GT yaw rate the ratio is noise and is not checked
+  # Invalid DVL epochs are real outages (never a target, a past vector or scored); largest on the real logs in ()
+  invalid_dvl: mask       # mask: the dataset stage drops the windows that need them; refuse: the mission is refused
+  dvl_sentinels_mps: [-32.768, -32768.0]  # invalid-measurement values of DVL outputs (RDI PD0/PD4/PD6: -32768 mm/s)
+  dvl_sentinel_tol_mps: 0.0005        # a component this close to a sentinel is the sentinel
+  dvl_zero_mps: 0.01      # |DVL| below this while the GT speed exceeds moving_speed_mps is a zero report (real: 0.83 min)
+  moving_speed_mps: 0.3
+  dvl_max_jump_mps: 1.5   # change per epoch from the last valid epoch that no vehicle makes (real: 0.79)
+  # Faulty IMU channels refuse the mission, naming the file, the channel and the lines
+  max_frozen_s: 2.0       # a channel exactly constant for longer is frozen (real: 0.29 s)
+  max_saturated_s: 0.2    # a channel at exactly its extreme value for longer in all is saturated (real: 0.03 s)
+  acc_norm_interval_range_mps2: [8.0, 11.6]  # mean |ACC| over every DVL interval, around gravity (real: 9.06 .. 10.77)
+  gyro_gt_ratio_range: [0.1, 10.0]    # RMS gyro over RMS GT attitude rate, per axis and window (real: 0.69 .. 1.83; simulated: to 3.1); deg/s: ~57
+  gyro_gt_window_s: 60.0  # length of the windows the gyro-GT ratio is checked over
+  min_gt_rate_radps: 0.005            # below this RMS GT rate in a window the ratio is noise and is not checked
 
 dataset:
   n_past: 3               # n previous measured DVL vectors fed to every method

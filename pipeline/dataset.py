@@ -24,6 +24,13 @@ def main(cfg) -> None:
         f"dataset: {summary['n_samples']} samples, {summary['n_outage']} outage epochs, "
         f"{len(summary['missions'])} missions"
     )
+    print(
+        "dataset: invalid DVL epochs / dropped windows / dropped outage epochs per mission: "
+        + ", ".join(
+            f"{m['mission']} {m['invalid_epochs']}/{m['dropped_samples']}/{m['dropped_outage_epochs']}"
+            for m in summary["missions"]
+        )
+    )
 
 
 if __name__ == "__main__":

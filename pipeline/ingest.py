@@ -6,16 +6,16 @@ import hydra
 
 from stbeamsnet.config import to_dataclass
 from stbeamsnet.data.ingest import IngestConfig, ingest
+from stbeamsnet.data.validity import invalid_summary
 from stbeamsnet.errors import one_line_errors
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
-    missions = ingest(
-        Path(cfg.data.raw_dir), Path(cfg.paths.ingested), to_dataclass(IngestConfig, cfg.ingest, "ingest")
-    )
-    print(f"ingest: {len(missions)} missions from {cfg.data.raw_dir} to {cfg.paths.ingested}")
+    invalid = ingest(Path(cfg.data.raw_dir), Path(cfg.paths.ingested), to_dataclass(IngestConfig, cfg.ingest, "ingest"))
+    print(f"ingest: {len(invalid)} missions from {cfg.data.raw_dir} to {cfg.paths.ingested}")
+    print(f"ingest: invalid DVL epochs per mission, masked as outages: {invalid_summary(invalid)}")
 
 
 if __name__ == "__main__":

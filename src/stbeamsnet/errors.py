@@ -23,12 +23,17 @@ class InputError(Error):
 
 
 class RawLogError(Error):
-    """A raw log is missing or malformed; str() is '<path>: [line <L>: ]<problem>'."""
+    """A raw log is missing, malformed or faulty; str() is '<path>: [line <L>: | lines <A>-<B>: ]<problem>'."""
 
-    def __init__(self, path: Path | str, problem: str, line: int | None = None):
+    def __init__(self, path: Path | str, problem: str, line: int | tuple[int, int] | None = None):
+        if isinstance(line, tuple) and line[0] == line[1]:
+            line = line[0]
         self.path, self.line = Path(path), line
         self.problem = " ".join(str(problem).split())  # one line, whatever the cause text held
-        where = f"{path}: line {line}: " if line is not None else f"{path}: "
+        if isinstance(line, tuple):
+            where = f"{path}: lines {line[0]}-{line[1]}: "
+        else:
+            where = f"{path}: line {line}: " if line is not None else f"{path}: "
         super().__init__(where + self.problem)
 
 

@@ -23,9 +23,9 @@ YAW0_RAD = 2 * math.pi - 0.31  # GT yaw wraps at t = 6.2 s, inside the GT interv
 
 
 def imu_truth(t):
-    """Return (len(t), 6) IMU values, linear in time so that linear interpolation is exact."""
+    """Return (len(t), 6) IMU values, linear in time so that linear interpolation is exact (and no channel frozen)."""
     return np.column_stack(
-        [0.02 * t - 0.1, 0.05 - 0.01 * t, -9.8 + 0.001 * t, 0.001 * t, -0.002 * t, np.full_like(t, YAW_RATE_RADPS)]
+        [0.02 * t - 0.1, 0.05 - 0.01 * t, -9.8 + 0.001 * t, 0.001 * t, -0.002 * t, YAW_RATE_RADPS + 1e-5 * (t - 10)]
     )
 
 
@@ -88,6 +88,13 @@ def set_cell(path, line, col, value):
     write_lines(path, rows)
 
 
+def cut_line(path, line, n_fields):
+    """Keep the first n_fields fields of 1-based `line` of a CSV file."""
+    rows = lines(path)
+    rows[line - 1] = ",".join(rows[line - 1].split(",")[:n_fields])
+    write_lines(path, rows)
+
+
 def scale_columns(path, cols, factor):
     df = pd.read_csv(path)
     df.iloc[:, cols] *= factor
@@ -113,7 +120,8 @@ def test_read_mission_resamples_imu_by_timestamp(tmp_path, drop_imu, jitter_s):
     t_dvl = np.arange(20) * DVL_DT_S
     assert len(table) == 19 and list(table["epoch"]) == list(range(1, 20))
     assert table["epoch"].dtype == np.int64
-    assert (table.drop(columns="epoch").dtypes == np.float64).all()
+    assert (table.drop(columns=["epoch", "dvl_valid", "dvl_fault"]).dtypes == np.float64).all()
+    assert table["dvl_valid"].dtype == bool and table["dvl_valid"].all() and (table["dvl_fault"] == "").all()
     np.testing.assert_array_equal(table["t_s"], t_dvl[1:])
     np.testing.assert_allclose(table[["dvl_x", "dvl_y", "dvl_z"]], dvl_truth(t_dvl[1:]), atol=1e-12)
 
@@ -181,7 +189,7 @@ def test_ingest_writes_tables_and_leaves_raw_untouched(tmp_path):
     out.mkdir()
     (out / "stale.parquet").write_text("old")
 
-    assert ingest(raw, out, IngestConfig()) == ["Trajectory1", "Trajectory2"]
+    assert list(ingest(raw, out, IngestConfig())) == ["Trajectory1", "Trajectory2"]
     assert sorted(p.name for p in out.iterdir()) == ["Trajectory1.parquet", "Trajectory2.parquet"]
     pd.testing.assert_frame_equal(
         pd.read_parquet(out / "Trajectory2.parquet"), read_mission(raw / "Trajectory2", IngestConfig())
@@ -349,9 +357,15 @@ BAD = [
     ),
     (
         "inf cell",
-        lambda f: set_cell(f / DVL1, 7, 3, "inf"),
+        lambda f: set_cell(f / GT1, 7, 3, "inf"),
+        GT1,
+        "line 7: infinite value 'inf' in column 'Altitude [m]'",
+    ),
+    (
+        "DVL line cut short",
+        lambda f: cut_line(f / DVL1, 7, 2),  # pandas reads the missing cells as NaN: still refused
         DVL1,
-        "line 7: infinite value 'inf' in column 'DVL Z [m/s]'",
+        "line 7: truncated line: 2 of 4 fields",
     ),
     ("truncated last line", mutate_truncate_last, IMU1, "line 1907: truncated line: 3 of 7 fields"),
     ("blank line inside", lambda f: mutate_insert_line(f, DVL1, 6, ""), DVL1, "line 6: empty line"),
@@ -390,7 +404,8 @@ BAD = [
         "gyro in deg/s",
         lambda f: scale_columns(f / IMU1, [4, 5, 6], 180 / math.pi),
         IMU1,
-        "RMS of GYRO Z is 57.3 times the RMS GT yaw rate (allowed 0.25 .. 4.0); is the gyro in deg/s?",
+        "lines 3-1907: RMS of GYRO Z [rad/s] over t = 0 .. 19.0475 s is 57.3 times the RMS GT yaw rate "
+        "(allowed 0.1 .. 10.0); is the channel in deg/s?",
     ),
     (
         "DVL in cm/s",
@@ -529,16 +544,17 @@ def real_out(tmp_path_factory):
         pytest.skip(f"real Snapir logs not found at {REAL}")
     before = file_state(REAL)
     out = tmp_path_factory.mktemp("real") / "canonical"
-    names = ingest(REAL, out, IngestConfig())
-    return names, out, before
+    invalid = ingest(REAL, out, IngestConfig())
+    return invalid, out, before
 
 
 def test_real_logs_ingest_to_399_rows(real_out):
-    names, out, before = real_out
-    assert names == [f"Trajectory{k}" for k in range(1, 10)]
-    for name in names:
+    invalid, out, before = real_out
+    assert list(invalid) == [f"Trajectory{k}" for k in range(1, 10)]
+    assert all(n == 0 for counts in invalid.values() for n in counts.values())  # no false alarm
+    for name in invalid:
         table = pd.read_parquet(out / f"{name}.parquet")
-        assert table.shape == (399, 14 + 600)
+        assert table.shape == (399, 16 + 600) and table["dvl_valid"].all()
         assert table["epoch"].tolist() == list(range(1, 400))
     assert file_state(REAL) == before  # bytes and mtimes unchanged
 

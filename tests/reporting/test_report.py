@@ -333,11 +333,37 @@ def test_sections_say_what_is_missing_without_tuning_or_calibration(report):
     assert md_tables(md)["Data"][0][-1] == {
         "mission": "all",
         "DVL epochs": "114",
+        "masked DVL epochs": "0",
         "duration [s]": "112.0",
         "samples": "112",
         "outage epochs": "28",
         "mean speed [m/s]": "",
     }
+    assert "No DVL epoch was invalid (NaN, sentinel, zero or jump): nothing was masked." in md
+
+
+def test_data_section_counts_the_masked_dvl_epochs_per_mission(tmp_path):
+    root = make_inputs(tmp_path)
+    summary = json.loads((root / "data/dataset/summary.json").read_text())
+    summary["missions"][1].update(
+        invalid_epochs=20,
+        invalid_by_check={"nan": 0, "sentinel": 18, "zero": 0, "jump": 2},
+        dropped_samples=23,
+        dropped_outage_epochs=6,
+    )
+    write_json(root / "data/dataset/summary.json", summary)
+    paths, _ = run_report(root)
+    data = md_tables(paths.markdown.read_text())["Data"]
+    assert [row["masked DVL epochs"] for row in data[0]] == ["0", "20", "20"]
+    assert data[1] == [
+        {
+            "mission": "Trajectory2",
+            "masked DVL epochs": "20",
+            "by check": "sentinel 18, jump 2",
+            "dropped windows": "23",
+            "dropped outage epochs": "6",
+        }
+    ]
 
 
 def test_tuning_and_calibration_sections_when_their_outputs_exist(tmp_path):

@@ -12,6 +12,10 @@ Which epochs are used:
   since a training mission is fully measured and the forecasting task is the same at every epoch
   (four times the samples of `outage`); `outage` takes the outage epochs only, as the paper's
   scenario does literally.
+
+Invalid DVL epochs (ingest's `dvl_valid`: bottom lock lost, sentinels, zeros, jumps) are real outages:
+never a target, never a measured past vector, never scored. A window is dropped when its target, its
+n past vectors or, for a scheduled outage epoch, any epoch since the n before its outage began is invalid.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import pandas as pd
 from stbeamsnet.data.beams import NoiseConfig, unit_under_test
 from stbeamsnet.data.ingest import imu_window_array
 from stbeamsnet.data.samples import concat, save
+from stbeamsnet.data.validity import epoch_validity, fault_counts, usable_rows
 from stbeamsnet.errors import ConfigError, InputError
 from stbeamsnet.io import atomic_dir, write_json
 
@@ -80,14 +85,19 @@ def build_windows(
     outage: OutageConfig,
     rng: np.random.Generator,
     window: int,
+    valid: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Return the samples (arrays named as ARRAYS) of one ingested mission table."""
+    """Return the samples (arrays named as ARRAYS) of one ingested mission table; `valid` (per row, default
+    all) marks the valid DVL epochs, and windows that need an invalid one are dropped."""
     n = dataset.n_past
     v_clean = table[["dvl_x", "dvl_y", "dvl_z"]].to_numpy()
-    v_measured = unit_under_test(v_clean, dataset.noise, rng)
+    v_measured = unit_under_test(np.nan_to_num(v_clean), dataset.noise, rng)  # same draws whatever is invalid
     epoch = table["epoch"].to_numpy().astype(np.int64)
     t_s = table["t_s"].to_numpy()
     rows = np.arange(n, len(table))
+    if valid is not None:
+        step = np.where(outage_mask(epoch, outage), epoch % outage.period_s, 0)  # epochs since the outage began
+        rows = rows[usable_rows(np.asarray(valid, dtype=bool), n + step)[rows]]
     past = rows[:, None] - np.arange(n, 0, -1)[None, :]  # (N, n) oldest first
     return {
         "imu": imu_window_array(table, window)[rows].astype(np.float32),  # (N, window, 6)
@@ -114,8 +124,10 @@ def make_dataset(
     parts, missions = [], []
     for path in tables:
         table = pd.read_parquet(path)
-        part = build_windows(table, path.stem, dataset, outage, mission_seed(seed, path.stem), window)
+        valid = epoch_validity(table, path)
+        part = build_windows(table, path.stem, dataset, outage, mission_seed(seed, path.stem), window, valid)
         parts.append(part)
+        scheduled = outage_mask(table["epoch"].to_numpy()[dataset.n_past :], outage)
         missions.append(
             {
                 "mission": path.stem,
@@ -124,6 +136,10 @@ def make_dataset(
                 "samples": int(len(part["target"])),
                 "outage_epochs": int(part["is_outage"].sum()),
                 "mean_speed_mps": float(np.linalg.norm(part["target"], axis=1).mean()),
+                "invalid_epochs": int((~valid).sum()),
+                "invalid_by_check": fault_counts(table["dvl_fault"]),
+                "dropped_samples": int(max(len(table) - dataset.n_past, 0) - len(part["target"])),
+                "dropped_outage_epochs": int(scheduled.sum() - part["is_outage"].sum()),
             }
         )
     samples = concat(parts)
@@ -131,6 +147,7 @@ def make_dataset(
         "missions": missions,
         "n_samples": int(len(samples["target"])),
         "n_outage": int(samples["is_outage"].sum()),
+        "n_invalid": int(sum(m["invalid_epochs"] for m in missions)),
         "window": window,
         "dataset": asdict(dataset),
         "outage": asdict(outage),

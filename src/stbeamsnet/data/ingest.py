@@ -2,11 +2,12 @@
 
 A raw folder holds missions `TrajectoryK/` with `IMU_trajectoryK.csv` (~100 Hz),
 `DVL_trajectoryK.csv` (~1 Hz) and `GT_trajectoryK.csv` (~1 Hz). Each mission becomes one
-canonical table, one row per DVL epoch k >= 1: the DVL vector, the ground truth interpolated
-to t_k, and the IMU resampled by timestamp at `window` instants of the interval (t_{k-1}, t_k].
-The clocks are separate exports that drift against each other, so rows are never matched by
-index. Every problem raises RawLogError with a one-line message naming file and line; the
-files themselves are read by `rawfiles`.
+canonical table, one row per DVL epoch k >= 1: the DVL vector and whether it is a valid
+measurement (`dvl_valid`, `dvl_fault`), the ground truth interpolated to t_k, and the IMU resampled
+by timestamp at `window` instants of the interval (t_{k-1}, t_k]. The clocks are separate exports
+that drift against each other, so rows are never matched by index. Every problem raises
+RawLogError with a one-line message naming file and line; the files themselves are read by
+`rawfiles`, faulty measurements are found by `validity`.
 """
 
 from __future__ import annotations
@@ -22,11 +23,18 @@ import numpy as np
 import pandas as pd
 
 from stbeamsnet.data.rawfiles import DVL_COLUMNS, GT_COLUMNS, IMU_COLUMNS, list_missions, mission_files, read_csv
+from stbeamsnet.data.validity import (
+    check_dvl,
+    dvl_motion_faults,
+    dvl_value_faults,
+    fault_counts,
+    imu_findings,
+)
 from stbeamsnet.errors import ConfigError, RawLogError
 
 WINDOW_CHANNELS = ["acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z"]
 GT_TABLE_COLUMNS = ["gt_lon", "gt_lat", "gt_alt", "gt_vn", "gt_ve", "gt_vd", "gt_roll", "gt_pitch", "gt_yaw"]
-HEAD_COLUMNS = ["epoch", "t_s", "dvl_x", "dvl_y", "dvl_z", *GT_TABLE_COLUMNS]
+HEAD_COLUMNS = ["epoch", "t_s", "dvl_x", "dvl_y", "dvl_z", "dvl_valid", "dvl_fault", *GT_TABLE_COLUMNS]
 
 
 @dataclass(frozen=True)
@@ -41,12 +49,26 @@ class IngestConfig:
     acc_norm_range_mps2: tuple[float, float] = (8.8, 10.8)  # mean |ACC| is ~g at sea; ~1 means g, ~1000 mg
     gyro_max_radps: float = 5.0  # no AUV turns faster; a larger rate means deg/s
     speed_max_mps: float = 10.0  # no AUV is faster; a larger DVL or GT speed means cm/s or mm/s
-    gyro_yaw_ratio_range: tuple[float, float] = (0.25, 4.0)  # RMS gyro z over RMS GT yaw rate; deg/s gives ~57
-    min_yaw_rate_radps: float = 0.005  # below this RMS GT yaw rate the ratio is noise and is not checked
+    # Invalid DVL epochs (validity.py): real outages, masked or refused.
+    invalid_dvl: str = "mask"  # mask: never a target, a past vector or scored; refuse: the mission is refused
+    dvl_sentinels_mps: tuple[float, ...] = (-32.768, -32768.0)  # invalid-measurement values (RDI PD0: -32768 mm/s)
+    dvl_sentinel_tol_mps: float = 0.0005  # a component this close to a sentinel is the sentinel
+    dvl_zero_mps: float = 0.01  # |DVL| below this while the GT speed exceeds moving_speed_mps is a zero report
+    moving_speed_mps: float = 0.3
+    dvl_max_jump_mps: float = 1.5  # a larger change per epoch from the last valid epoch; real logs: 0.79 at most
+    # Faulty IMU channels (validity.py): the mission is refused.
+    max_frozen_s: float = 2.0  # a channel exactly constant for longer is frozen; real logs: 0.29 s at most
+    max_saturated_s: float = 0.2  # a channel at exactly its extreme value for longer in all; real logs: 0.03 s
+    acc_norm_interval_range_mps2: tuple[float, float] = (8.0, 11.6)  # mean |ACC| per DVL interval; real: 9.06 .. 10.77
+    gyro_gt_ratio_range: tuple[float, float] = (0.1, 10.0)  # RMS gyro over RMS GT attitude rate per axis; deg/s: ~57
+    gyro_gt_window_s: float = 60.0  # the gyro-GT ratio is checked over windows of this length
+    min_gt_rate_radps: float = 0.005  # below this RMS GT rate in a window the ratio is noise and is not checked
 
     def __post_init__(self):
         if self.window < 1 or self.min_epochs < 2 or self.max_imu_gap_s <= 0:
             raise ConfigError(f"ingest: needs window >= 1, min_epochs >= 2 and max_imu_gap_s > 0, got {self}")
+        if self.invalid_dvl not in ("mask", "refuse"):
+            raise ConfigError(f"ingest.invalid_dvl must be 'mask' or 'refuse', got {self.invalid_dvl!r}")
 
 
 def window_columns(window: int) -> list[str]:
@@ -66,19 +88,26 @@ def read_mission(folder: Path, cfg: IngestConfig) -> pd.DataFrame:
     folder = Path(folder)
     paths = mission_files(folder)
     imu = read_csv(paths["IMU"], IMU_COLUMNS)
-    dvl = read_csv(paths["DVL"], DVL_COLUMNS)
+    dvl = read_csv(paths["DVL"], DVL_COLUMNS, may_be_missing=tuple(DVL_COLUMNS[1:]))
     gt = read_csv(paths["GT"], GT_COLUMNS)
     if len(dvl) < cfg.min_epochs:
         raise RawLogError(paths["DVL"], f"{len(dvl)} DVL epochs, a mission needs at least min_epochs={cfg.min_epochs}")
-    _check_units(paths, imu, dvl, gt, cfg)
+    # Sentinels and empty cells first, so that the unit check never blames them on cm/s.
+    fault = dvl_value_faults(dvl[:, 1:4], cfg.dvl_sentinels_mps, cfg.dvl_sentinel_tol_mps)
+    measured = np.where((fault == "")[:, None], dvl[:, 1:4], np.nan)
+    _check_units(paths, imu, np.column_stack([dvl[:, 0], measured]), gt, cfg)
     _check_clocks(paths, imu[:, 0], dvl[:, 0], gt[:, 0], cfg)
-    table = _align(imu, dvl, gt, cfg.window)
-    _check_yaw_rate(paths["IMU"], table, cfg)
-    return table
+    gt_speed = np.interp(dvl[:, 0], gt[:, 0], np.linalg.norm(gt[:, 4:7], axis=1))
+    fault = dvl_motion_faults(dvl[:, 0], dvl[:, 1:4], fault, gt_speed, cfg)
+    check_dvl(paths["DVL"], dvl, fault, gt_speed, cfg)
+    findings = imu_findings(paths["IMU"], imu, dvl[:, 0], gt, cfg)
+    if findings:
+        raise findings[0].error()
+    return _align(imu, dvl, gt, cfg.window, fault)
 
 
-def ingest(raw_dir: Path, out_dir: Path, cfg: IngestConfig) -> list[str]:
-    """Return the mission names after writing out_dir/<mission>.parquet for every mission in raw_dir.
+def ingest(raw_dir: Path, out_dir: Path, cfg: IngestConfig) -> dict[str, dict[str, int]]:
+    """Return {mission: {DVL fault: invalid epochs}} after writing out_dir/<mission>.parquet for every mission.
 
     All missions are read and validated before anything is written; the tables go to a
     temporary sibling folder that replaces out_dir only at the end, so a failure leaves an
@@ -112,7 +141,7 @@ def ingest(raw_dir: Path, out_dir: Path, cfg: IngestConfig) -> list[str]:
         raise
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
-    return [name for name, _ in missions]
+    return {name: fault_counts(table["dvl_fault"]) for name, table in tables}
 
 
 # ---------------------------------------------------------------- content checks
@@ -140,10 +169,17 @@ def _check_units(paths: dict[str, Path], imu: np.ndarray, dvl: np.ndarray, gt: n
     for kind, speed in (("DVL", np.linalg.norm(dvl[:, 1:4], axis=1)), ("GT", np.linalg.norm(gt[:, 4:7], axis=1))):
         if (speed > cfg.speed_max_mps).any():
             row = int(np.argmax(speed > cfg.speed_max_mps))
+            typical = float(np.nanmedian(speed))
+            # A unit problem scales every row; a few wild rows in a file of AUV speeds are invalid values.
+            why = (
+                f"the file's median speed is {typical:.3g} m/s, so not a unit problem: an invalid-measurement "
+                "value? ingest.dvl_sentinels_mps lists those masked as outages"
+                if kind == "DVL" and typical <= cfg.speed_max_mps
+                else "is the velocity in cm/s or mm/s?"
+            )
             raise RawLogError(
                 paths[kind],
-                f"speed {speed[row]:.4g} exceeds speed_max_mps={cfg.speed_max_mps}, "
-                "which no AUV reaches; is the velocity in cm/s or mm/s?",
+                f"speed {speed[row]:.4g} exceeds speed_max_mps={cfg.speed_max_mps}, which no AUV reaches; {why}",
                 row + 2,
             )
     # Angles and geodetic position in radians; degrees overflow these bounds.
@@ -220,28 +256,12 @@ def _check_clocks(
         )
 
 
-def _check_yaw_rate(imu_path: Path, table: pd.DataFrame, cfg: IngestConfig) -> None:
-    """Raise RawLogError when the gyro z rate and the GT yaw rate differ by a unit factor (deg/s)."""
-    t = table["t_s"].to_numpy()
-    yaw_rate = np.diff(np.unwrap(table["gt_yaw"].to_numpy())) / np.diff(t)
-    rms_yaw = float(np.sqrt(np.mean(yaw_rate**2))) if len(yaw_rate) else 0.0
-    if rms_yaw < cfg.min_yaw_rate_radps:
-        return
-    gyro_z = imu_window_array(table, cfg.window)[1:, :, 5].mean(axis=1)  # same intervals as yaw_rate
-    ratio = float(np.sqrt(np.mean(gyro_z**2))) / rms_yaw
-    lo, hi = cfg.gyro_yaw_ratio_range
-    if not lo <= ratio <= hi:
-        raise RawLogError(
-            imu_path,
-            f"RMS of GYRO Z is {ratio:.3g} times the RMS GT yaw rate (allowed {lo} .. {hi}); is the gyro in deg/s?",
-        )
-
-
 # ---------------------------------------------------------------- alignment
 
 
-def _align(imu: np.ndarray, dvl: np.ndarray, gt: np.ndarray, window: int) -> pd.DataFrame:
-    """Return the canonical table: DVL epochs k >= 1, GT at t_k, IMU resampled over (t_{k-1}, t_k]."""
+def _align(imu: np.ndarray, dvl: np.ndarray, gt: np.ndarray, window: int, fault: np.ndarray) -> pd.DataFrame:
+    """Return the canonical table: DVL epochs k >= 1 (an invalid one's vector NaN), GT at t_k, IMU resampled
+    over (t_{k-1}, t_k]."""
     t = dvl[:, 0]
     n = len(t) - 1  # epoch 0 has no interval before it
     frac = np.arange(1, window + 1) / window
@@ -255,7 +275,11 @@ def _align(imu: np.ndarray, dvl: np.ndarray, gt: np.ndarray, window: int) -> pd.
     yaw = np.interp(t[1:], gt[:, 0], np.unwrap(gt[:, 9]))
     yaw = np.mod(yaw, 2 * np.pi) if gt[:, 9].min() >= 0 else np.mod(yaw + np.pi, 2 * np.pi) - np.pi
 
-    values = np.column_stack([t[1:], dvl[1:, 1:4], gt_at, yaw, windows])
-    table = pd.DataFrame(values, columns=HEAD_COLUMNS[1:] + window_columns(window))
+    valid = fault[1:] == ""
+    v = np.where(valid[:, None], dvl[1:, 1:4], np.nan)
+    values = np.column_stack([t[1:], v, gt_at, yaw, windows])
+    table = pd.DataFrame(values, columns=["t_s", "dvl_x", "dvl_y", "dvl_z", *GT_TABLE_COLUMNS, *window_columns(window)])
     table.insert(0, "epoch", np.arange(1, n + 1, dtype=np.int64))
+    table.insert(5, "dvl_valid", valid)
+    table.insert(6, "dvl_fault", fault[1:].astype(str))
     return table

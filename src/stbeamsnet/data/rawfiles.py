@@ -95,8 +95,13 @@ def mission_files(folder: Path) -> dict[str, Path]:
     return paths
 
 
-def read_csv(path: Path, columns: list[str]) -> np.ndarray:
-    """Return the file's values as float64 (rows, len(columns)), columns in the given order."""
+def read_csv(path: Path, columns: list[str], may_be_missing: tuple[str, ...] = ()) -> np.ndarray:
+    """Return the file's values as float64 (rows, len(columns)), columns in the given order.
+
+    Cells of the `may_be_missing` columns may be empty, NaN or infinite (an invalid measurement, which
+    the caller judges); they come back as NaN or inf. A line with fewer fields than the header is
+    still refused, whichever its columns.
+    """
     header = _read_header(path, columns)
     try:
         # No blank-line skipping: row i of the frame is then line i + 2 of the file.
@@ -118,10 +123,17 @@ def read_csv(path: Path, columns: list[str]) -> np.ndarray:
             bad |= (coerced.isna() & df[name].notna()).to_numpy()
             df[name] = coerced
     values = df[columns].to_numpy(np.float64)
-    bad |= ~np.isfinite(values).all(axis=1)
+    finite = np.isfinite(values)
+    judged = [columns.index(name) for name in may_be_missing]
+    gaps = np.flatnonzero(~finite[:, judged].all(axis=1)) if judged else np.zeros(0, dtype=int)
+    finite[:, judged] = True
+    bad |= ~finite.all(axis=1)
     if bad.any():
         row = int(np.argmax(bad))
         raise RawLogError(path, _diagnose(_line_text(path, row + 2), header), row + 2)
+    for line, fields in _field_counts(path, gaps + 2):
+        if fields < len(header):  # pandas reads a truncated line as missing cells
+            raise RawLogError(path, f"truncated line: {fields} of {len(header)} fields", line)
 
     t = values[:, 0]
     dt = np.diff(t)
@@ -171,6 +183,18 @@ def _line_text(path: Path, line: int) -> str:
     with open(path, encoding="utf-8-sig", newline=None) as f:
         text = next(itertools.islice(f, line - 1, None), "")
     return text.rstrip("\r\n")
+
+
+def _field_counts(path: Path, lines: np.ndarray) -> list[tuple[int, int]]:
+    """Return [(line, number of CSV fields), ...] of the given 1-based lines of a text file."""
+    wanted, out = set(int(n) for n in lines), []
+    if not wanted:
+        return out
+    with open(path, encoding="utf-8-sig", newline="") as f:
+        for n, fields in enumerate(csv.reader(f), start=1):
+            if n in wanted:
+                out.append((n, len(fields)))
+    return out
 
 
 def _diagnose(text: str, header: list[str]) -> str:

@@ -79,10 +79,16 @@ def oracle(samples: dict[str, np.ndarray], step: np.ndarray) -> Forecaster:
 def long_outages(samples: dict[str, np.ndarray], max_s: int) -> dict[str, np.ndarray]:
     """Return the samples of one mission's outages of max_s epochs, one starting every max_s + n epochs.
 
-    Only whole outages: a mission shorter than max_s gives none. Adds `outage` (its number) and `step`.
+    Only whole outages of consecutive epochs: a mission shorter than max_s gives none, and a run of
+    samples broken by dropped windows (invalid DVL epochs) starts the count again after the gap.
+    Adds `outage` (its number) and `step`.
     """
     n_past = samples["dvl_past"].shape[1]
-    starts = np.arange(0, len(samples["target"]) - max_s + 1, max_s + n_past)
+    first = np.flatnonzero(outage_steps(samples["mission"], samples["epoch"]) == 0)  # each run's first sample
+    ends = [*first[1:], len(samples["target"])]
+    starts = np.concatenate(
+        [np.arange(a, b - max_s + 1, max_s + n_past) for a, b in zip(first, ends)] or [np.zeros(0, dtype=int)]
+    ).astype(int)
     rows = (starts[:, None] + np.arange(max_s)[None, :]).ravel()
     out = {name: values[rows] for name, values in samples.items()}
     out["outage"] = np.repeat(np.arange(len(starts)), max_s)

@@ -99,6 +99,7 @@ def data_section(inputs: Inputs) -> list[Block]:
             [
                 m["mission"],
                 str(m["epochs"]),
+                str(m.get("invalid_epochs", 0)),
                 fmt(m["duration_s"], 1),
                 str(m["samples"]),
                 str(m["outage_epochs"]),
@@ -110,15 +111,15 @@ def data_section(inputs: Inputs) -> list[Block]:
             [
                 "all",
                 str(sum(m["epochs"] for m in missions)),
+                str(sum(m.get("invalid_epochs", 0) for m in missions)),
                 fmt(sum(m["duration_s"] for m in missions), 1),
                 str(summary["n_samples"]),
                 str(summary["n_outage"]),
                 "",
             ]
         )
-        blocks.append(
-            table(["mission", "DVL epochs", "duration [s]", "samples", "outage epochs", "mean speed [m/s]"], rows)
-        )
+        columns = ["mission", "DVL epochs", "masked DVL epochs", "duration [s]", "samples", "outage epochs"]
+        blocks += [table([*columns, "mean speed [m/s]"], rows), *masked_epochs(missions)]
         ds, outage = summary.get("dataset", {}), summary.get("outage", {})
         settings = [
             ["IMU samples per DVL interval", str(summary.get("window"))],
@@ -152,6 +153,32 @@ def data_section(inputs: Inputs) -> list[Block]:
             f"missions; {cal['inside']} of {cal['n_stats']} simulated medians lie inside the real range."
         ),
         table(["statistic", "real", "simulated", "inside", "parameter"], rows),
+    ]
+
+
+def masked_epochs(missions: list[dict]) -> list[Block]:
+    """Return what the masked (invalid) DVL epochs of each mission were and what they cost, if there were any."""
+    hit = [m for m in missions if m.get("invalid_epochs")]
+    if not hit:
+        return [text("No DVL epoch was invalid (NaN, sentinel, zero or jump): nothing was masked.")]
+    rows = [
+        [
+            m["mission"],
+            str(m["invalid_epochs"]),
+            ", ".join(f"{k} {n}" for k, n in m.get("invalid_by_check", {}).items() if n),
+            str(m.get("dropped_samples", "-")),
+            str(m.get("dropped_outage_epochs", "-")),
+        ]
+        for m in hit
+    ]
+    return [
+        text(
+            "Masked DVL epochs are invalid measurements (the DVL lost bottom lock: NaN or empty cells, its "
+            "invalid-measurement sentinel, a zero vector while moving, a jump no vehicle makes), treated as "
+            "real outages: never a target, never a measured past vector, never scored. The windows that "
+            "needed them are dropped, so the metrics exclude them."
+        ),
+        table(["mission", "masked DVL epochs", "by check", "dropped windows", "dropped outage epochs"], rows),
     ]
 
 
