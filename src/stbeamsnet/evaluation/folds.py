@@ -20,7 +20,7 @@ from stbeamsnet.data.split import Fold, fold_samples
 from stbeamsnet.evaluation.forecasts import horizon_table, method_forecasts, predictions_table, table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.io import atomic_file, write_json
-from stbeamsnet.model.export import export_torchscript
+from stbeamsnet.model.export import export_torchscript, input_ranges
 from stbeamsnet.model.network import ModelConfig, check_config
 from stbeamsnet.model.training import TrainConfig, fit
 
@@ -106,7 +106,12 @@ def run_fold(
             with atomic_file(outputs.horizon) as f:
                 long.to_csv(f, index=False, float_format="%.6f")
             curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
-        export_torchscript(module, outputs.model_dir / "model.ts", {"fold": fold.name, "fit_missions": list(fold.fit)})
+        export_torchscript(
+            module,
+            outputs.model_dir / "model.ts",
+            {"fold": fold.name, "fit_missions": list(fold.fit)},
+            ranges=input_ranges(train_s["imu"], train_s["dvl_past"]),
+        )
     if track is not None:
         from stbeamsnet.plots import forecast_figure
 

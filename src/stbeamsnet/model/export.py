@@ -4,6 +4,14 @@ The file takes raw arrays, as the vehicle has them: the IMU window since the las
 acc x, y, z [m/s^2], gyro x, y, z [rad/s], oldest first, resampled to L samples) and the n previous
 DVL vectors (B, n, 3) [m/s], oldest first; it returns the body-frame velocity (B, 3) [m/s]. It loads
 with `torch.jit.load` alone (examples/onboard_forecast.py); `meta.json` inside it says the layout.
+
+The file checks its inputs and never answers NaN (`Guarded`). A window of the wrong shape, or past DVL
+vectors that are NaN or inf, raise an error: nothing, not even the moving average, can be forecast from
+them, and a wrong shape is the caller's bug. A row whose IMU window holds NaN or inf, or whose IMU or DVL
+values lie far outside the training ranges (beyond them by more than `range_margin` of their span),
+gets the moving average (MA) of its past vectors instead of the network's extrapolation, and a flag
+saying why: an outage must still get an answer, and MA is the pipeline's baseline. `forward` returns
+the velocity alone; `forecast_flagged` returns (velocity, flag), `flags` the flags (meta.json: FLAGS).
 """
 
 from __future__ import annotations
@@ -12,12 +20,20 @@ import json
 import warnings
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from stbeamsnet.io import atomic_file
 from stbeamsnet.model.training import ForecastModule
 
 META = "meta.json"
+FLAGS = {
+    0: "network",
+    1: "imu not finite: MA",
+    2: "imu far outside the training range: MA",
+    3: "dvl far outside the training range: MA",
+}
+RANGE_MARGIN = 0.5  # "far outside": beyond the training range by more than this fraction of its span
 
 
 class Forecast(torch.nn.Module):
@@ -38,7 +54,66 @@ class Forecast(torch.nn.Module):
     forward = ForecastModule.forward
 
 
-def metadata(module, extra: dict | None = None) -> dict:
+def input_ranges(imu: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[float]]:
+    """Return per-channel min and max of training IMU windows (N, L, 6) and past DVL vectors (N, n, 3)."""
+    return {
+        "imu_min": imu.min(axis=(0, 1)).astype(float).tolist(),
+        "imu_max": imu.max(axis=(0, 1)).astype(float).tolist(),
+        "dvl_min": dvl_past.min(axis=(0, 1)).astype(float).tolist(),
+        "dvl_max": dvl_past.max(axis=(0, 1)).astype(float).tolist(),
+    }
+
+
+def _bounds(ranges: dict | None, key: str, channels: int, margin: float) -> tuple[torch.Tensor, torch.Tensor]:
+    if ranges is None:  # no training ranges given: only shapes and finiteness are checked
+        return torch.full((channels,), -torch.inf), torch.full((channels,), torch.inf)
+    lo, hi = torch.tensor(ranges[f"{key}_min"]), torch.tensor(ranges[f"{key}_max"])
+    return lo - margin * (hi - lo), hi + margin * (hi - lo)
+
+
+class Guarded(torch.nn.Module):
+    """The exported forecast behind its input checks (module docstring); scripted, as tracing drops control flow."""
+
+    def __init__(self, forecast, imu_len: int, dvl_len: int, ranges: dict | None, margin: float):
+        super().__init__()
+        self.forecast = forecast
+        self.imu_len, self.dvl_len = imu_len, dvl_len
+        for key, channels in (("imu", 6), ("dvl", 3)):
+            lo, hi = _bounds(ranges, key, channels, margin)
+            self.register_buffer(f"{key}_lo", lo.float())
+            self.register_buffer(f"{key}_hi", hi.float())
+
+    def forward(self, imu: torch.Tensor, dvl: torch.Tensor) -> torch.Tensor:
+        """Return the velocity (B, 3) [m/s]: the network's, or MA where a row's flag is not 0."""
+        return self.forecast_flagged(imu, dvl)[0]
+
+    @torch.jit.export
+    def forecast_flagged(self, imu: torch.Tensor, dvl: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return the velocity (B, 3) [m/s] and each row's flag (B,) (FLAGS)."""
+        imu, dvl = imu.to(torch.float32), dvl.to(torch.float32)
+        flag = self.flags(imu, dvl)
+        ok = flag == 0
+        v = self.forecast(torch.where(ok.view(-1, 1, 1), imu, torch.zeros_like(imu)), dvl)  # (B, 3)
+        return torch.where(ok.view(-1, 1), v, dvl.mean(dim=1)), flag
+
+    @torch.jit.export
+    def flags(self, imu: torch.Tensor, dvl: torch.Tensor) -> torch.Tensor:
+        """Return each row's flag (B,): 0 the network answers, else why MA does; raise on what MA cannot answer."""
+        if imu.dim() != 3 or imu.size(1) != self.imu_len or imu.size(2) != 6:
+            raise ValueError(f"imu must be (B, {self.imu_len}, 6): acc x, y, z, gyro x, y, z; got {list(imu.shape)}")
+        if dvl.dim() != 3 or dvl.size(1) != self.dvl_len or dvl.size(2) != 3:
+            raise ValueError(f"dvl must be (B, {self.dvl_len}, 3): the past DVL vectors; got {list(dvl.shape)}")
+        if imu.size(0) != dvl.size(0):
+            raise ValueError(f"imu holds {imu.size(0)} rows and dvl {dvl.size(0)}")
+        if not bool(torch.isfinite(dvl).all()):
+            raise ValueError("dvl holds NaN or inf: give the last valid vectors (or forecasts), not invalid epochs")
+        flag = torch.zeros(imu.size(0), dtype=torch.int64)
+        flag = torch.where(((dvl < self.dvl_lo) | (dvl > self.dvl_hi)).flatten(1).any(dim=1), 3, flag)
+        flag = torch.where(((imu < self.imu_lo) | (imu > self.imu_hi)).flatten(1).any(dim=1), 2, flag)
+        return torch.where(~torch.isfinite(imu).flatten(1).all(dim=1), 1, flag)
+
+
+def metadata(module, extra: dict | None = None, ranges: dict | None = None, margin: float = RANGE_MARGIN) -> dict:
     """Return what a user of the exported file needs to know: input shapes, units, channel order, model."""
     hp = module.hparams
     return {
@@ -62,13 +137,23 @@ def metadata(module, extra: dict | None = None) -> dict:
         "model": dict(hp.model),
         "target": hp.target,
         "dtype": "float32",
+        "guard": {
+            "flags": {str(k): v for k, v in FLAGS.items()},
+            "errors": "a wrong shape, or past DVL vectors with NaN or inf",
+            "training_ranges": ranges,
+            "range_margin": margin if ranges is not None else None,
+        },
         **(extra or {}),
     }
 
 
 @torch.no_grad()
-def export_torchscript(module, path: Path, extra: dict | None = None) -> Path:
-    """Return `path` after writing the module's forecast there as a traced, frozen TorchScript file."""
+def export_torchscript(
+    module, path: Path, extra: dict | None = None, ranges: dict | None = None, margin: float = RANGE_MARGIN
+) -> Path:
+    """Return `path` after writing the module's forecast there as a TorchScript file: the traced, frozen
+    network behind the scripted input checks; `ranges` (input_ranges of the training samples) enable the
+    range check."""
     module = module.cpu().eval()
     hp = module.hparams
     # Traced on a batch of 2: shapes are read at run time, so any batch size works (tests check 1 and more).
@@ -76,9 +161,11 @@ def export_torchscript(module, path: Path, extra: dict | None = None) -> Path:
     with warnings.catch_warnings():
         # The patch embedding's padding depends on the window length alone, fixed for the file.
         warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
-        traced = torch.jit.freeze(torch.jit.trace(Forecast(module).eval(), example, check_trace=False))
+        traced = torch.jit.trace(Forecast(module).eval(), example, check_trace=False)
+    guarded = torch.jit.script(Guarded(traced, hp.imu_len, hp.dvl_len, ranges, margin).eval())
+    guarded = torch.jit.freeze(guarded, preserved_attrs=["forecast_flagged", "flags"])
     with atomic_file(Path(path), "wb") as f:
-        torch.jit.save(traced, f, _extra_files={META: json.dumps(metadata(module, extra), indent=2)})
+        torch.jit.save(guarded, f, _extra_files={META: json.dumps(metadata(module, extra, ranges, margin), indent=2)})
     return Path(path)
 
 
