@@ -13,6 +13,7 @@ import hashlib
 import json
 import shutil
 import warnings
+import zipfile
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -173,7 +174,8 @@ def fit(
     resume_from = None
     if ckpt_dir is not None:
         ckpt_dir = Path(ckpt_dir)
-        _forget_other_runs(ckpt_dir, fingerprint(train, val, model, cfg, seed))
+        key = fingerprint(train, val, model, cfg, seed)
+        _forget_other_runs(ckpt_dir, key)
         best = L.pytorch.callbacks.ModelCheckpoint(
             dirpath=ckpt_dir,
             filename="best",
@@ -183,7 +185,7 @@ def fit(
             enable_version_counter=False,
         )
         all_callbacks.append(best)
-        if cfg.resume and (ckpt_dir / "last.ckpt").exists():
+        if cfg.resume and (ckpt_dir / "last.ckpt").exists() and _intact(ckpt_dir, key):
             resume_from = str(ckpt_dir / "last.ckpt")
     trainer = L.Trainer(
         max_epochs=max_epochs or cfg.max_epochs,
@@ -225,6 +227,30 @@ def _forget_other_runs(ckpt_dir: Path, key: str) -> None:
     shutil.rmtree(ckpt_dir, ignore_errors=True)
     ckpt_dir.mkdir(parents=True)
     stamp.write_text(key + "\n")
+
+
+def _intact(ckpt_dir: Path, key: str) -> bool:
+    """Return whether the checkpoints in `ckpt_dir` are whole; if one is not, warn and empty the folder.
+
+    Lightning writes a checkpoint in place, so a kill during the write leaves it cut short, and resuming
+    from it would crash the stage. A torch checkpoint is a zip archive: a cut one has no central
+    directory, a damaged one fails its CRCs. The fold then restarts from scratch.
+    """
+    for path in (ckpt_dir / "last.ckpt", ckpt_dir / "best.ckpt"):
+        if not path.exists():
+            continue
+        try:
+            with zipfile.ZipFile(path) as archive:
+                damaged = archive.testzip()
+        except (zipfile.BadZipFile, OSError, EOFError) as err:
+            damaged = str(err)
+        if damaged is not None:
+            warnings.warn(f"{path}: unreadable checkpoint ({damaged}); the fold restarts from scratch", stacklevel=2)
+            shutil.rmtree(ckpt_dir, ignore_errors=True)
+            ckpt_dir.mkdir(parents=True)
+            (ckpt_dir / "fingerprint.txt").write_text(key + "\n")
+            return False
+    return True
 
 
 def load_module(path: Path) -> ForecastModule:
