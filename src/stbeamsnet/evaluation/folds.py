@@ -21,7 +21,7 @@ from stbeamsnet.data.split import Fold, fold_samples, newest_imu
 from stbeamsnet.evaluation.forecasts import draw_predictions, horizon_table, table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.io import atomic_file, write_json
-from stbeamsnet.model.export import export_torchscript
+from stbeamsnet.model.export import export_torchscript, input_ranges
 from stbeamsnet.model.network import ModelConfig, check_config
 from stbeamsnet.model.training import TrainConfig, fit
 
@@ -146,7 +146,8 @@ def run_fold(
                 long.to_csv(f, index=False, float_format="%.6f")
             curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
         meta = {"fold": fold.name, "fit_missions": list(fold.fit), "seed": run.seed, "method": run.method}
-        export_torchscript(module, outputs.model_dir / "model.ts", meta)
+        ranges = input_ranges(train_s["imu"], train_s["dvl_past"])
+        export_torchscript(module, outputs.model_dir / "model.ts", meta, ranges=ranges)
     if track is not None:
         from stbeamsnet.plots import forecast_figure
 
