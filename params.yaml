@@ -86,6 +86,8 @@ model:
   ffe: 256
   b: 2
   k: 3
+  dvl_gamma: 1
+  integrals: false
 train:
   fold: all
   seeds:
@@ -117,6 +119,8 @@ paper_setup:
     ffe: 256
     b: 2
     k: 3
+    dvl_gamma: 1
+    integrals: false
   train:
     lr: 0.001
     batch_size: 64

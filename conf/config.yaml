@@ -79,15 +79,17 @@ split:
   test_missions: [Trajectory1, Trajectory2, Trajectory3, Trajectory4, Trajectory5, Trajectory6, Trajectory7, Trajectory8, Trajectory9]
   n_val: 1                # validation missions for early stopping, taken from the training missions
 
-model:                    # Table 1
+model:                    # Table 1, as a start: the paper_setup keeps it
   alpha: 2
   beta: 1
-  gamma: 1
+  gamma: 1                # patch size of the IMU branch
   D: 128
   h: 8
   ffe: 256
   b: 2
   k: 3
+  dvl_gamma: 1            # patch size of the DVL branch (Table 1's gamma serves both)
+  integrals: false        # add each IMU channel's integral to the target epoch (velocity, attitude increments)
 
 train:
   fold: all               # a test mission, or all (Hydra sweeps); DVC runs one stage per fold x seed
@@ -108,7 +110,7 @@ train:
 
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
   seeds: [42]
-  model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3}   # Table 1
+  model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false}   # Table 1
   train: {lr: 0.001, batch_size: 64, max_epochs: 12, patience: 4, target: residual, fresh_noise: false,
           imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant}
 

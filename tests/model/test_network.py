@@ -25,7 +25,8 @@ TINY = ModelConfig(D=16, h=2, ffe=32, b=1, k=1)
         (TINY, 100, 3),
         (ModelConfig(D=24, h=3, ffe=8, b=1, k=4), 50, 3),
         (ModelConfig(alpha=3, beta=2, D=32, h=4, ffe=16, b=3, k=2), 100, 3),
-        (ModelConfig(gamma=2, D=16, h=4, ffe=16, k=2), 100, 3),  # DVL: 2 patches, 1 token
+        (ModelConfig(gamma=2, dvl_gamma=2, D=16, h=4, ffe=16, k=2), 100, 3),  # DVL: 2 patches, 1 token
+        (ModelConfig(gamma=10, D=16, h=4, ffe=16, k=2), 300, 3),  # coarse IMU patches, every DVL vector a token
         (ModelConfig(alpha=1, gamma=3, D=16, h=1, ffe=16, b=1, k=2), 100, 3),  # 100 % 3 != 0
         (ModelConfig(alpha=1, D=8, h=2, ffe=8, b=1, k=1), 7, 1),  # one DVL vector
     ],
@@ -151,10 +152,11 @@ def test_output_depends_on_both_branches():
         (dict(D=128.0), 100, 3, "model.D must be an integer"),
         (dict(k=True), 100, 3, "model.k must be an integer"),
         (dict(alpha=4), 100, 3, "model.alpha=4 is longer than the DVL branch's 3 patches"),
-        (dict(alpha=3, beta=1, gamma=2), 100, 3, "model.alpha=3 is longer than the DVL branch's 2 patches"),
+        (dict(alpha=3, beta=1, dvl_gamma=2), 100, 3, "model.alpha=3 is longer than the DVL branch's 2 patches"),
         (dict(alpha=2), 1, 3, "model.alpha=2 is longer than the IMU branch's 1 patches"),
         (dict(alpha=2, beta=3), 100, 3, "model.beta=3 must be <= model.alpha=2"),
-        (dict(gamma=4, alpha=1), 100, 3, "model.gamma=4 is longer than the DVL branch's 3 samples"),
+        (dict(dvl_gamma=4, alpha=1), 100, 3, "model.dvl_gamma=4 is longer than the DVL branch's 3 samples"),
+        (dict(gamma=200, alpha=1), 100, 3, "model.gamma=200 is longer than the IMU branch's 100 samples"),
         (dict(), 0, 3, "imu_len must be a positive integer"),
         (dict(), 100, 0, "dvl_len must be a positive integer"),
     ],

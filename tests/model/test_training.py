@@ -7,7 +7,7 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
 from stbeamsnet.data.samples import concat
 from stbeamsnet.data.split import fit_stats
-from stbeamsnet.model.network import ModelConfig
+from stbeamsnet.model.network import ModelConfig, integrals
 from stbeamsnet.model.training import TrainConfig, WindowsDataModule, fit, forecast, load_module
 from tables import mission_table
 
@@ -196,3 +196,16 @@ def test_one_cycle_adamw_peaks_at_the_configured_rate_and_ends_near_zero():
     assert isinstance(adamw, torch.optim.AdamW) and adamw.defaults["fused"] is True
     assert adamw.param_groups[0]["max_lr"] == 3e-3 and adamw.defaults["weight_decay"] == 0.02
     assert adamw.param_groups[0]["lr"] < 3e-4  # annealed by the end of the last epoch
+
+
+def test_integral_channels_are_the_increments_to_the_target_epoch_and_normalised_on_the_fit_samples():
+    imu = torch.arange(12.0).reshape(1, 4, 3)  # 4 samples of 3 channels
+    out = integrals(imu)
+    np.testing.assert_array_equal(out[0, :, 0].numpy(), [3 + 6 + 9, 6 + 9, 9, 0])   # what comes after each
+    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
+    module = fit(TRAIN, VAL, STATS, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=True), cfg, seed=0,
+                 progress=False)
+    assert module.imu_mean.shape == (12,) and module.net.imu_branch.embed.conv.in_channels == 12
+    values = integrals(torch.from_numpy(TRAIN["imu"])).double()
+    np.testing.assert_allclose(module.imu_mean[6:].numpy(), values.mean(dim=(0, 1)).numpy(), rtol=1e-5)
+    assert forecast(module, VAL["imu"], VAL["dvl_past"]).shape == (len(VAL["target"]), 3)

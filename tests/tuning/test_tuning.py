@@ -192,7 +192,7 @@ def test_every_draw_builds_a_model_and_dependent_keys_cover_their_valid_choices(
 
 def test_patch_size_shrinks_the_alpha_range_and_fixed_keys_keep_model_values():
     space = SpaceConfig(alpha=(1, 4), beta=None, D=None, h=None, ffe=None, b=None, k=None, lr=None)
-    base = replace(BASE, gamma=2)
+    base = replace(BASE, dvl_gamma=2)
     assert alpha_bounds(space, base, WINDOW, 3) == (1, 2)  # ceil(3 / 2) patches in the DVL branch
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
     models = [suggest(study.ask(), space, base, 5e-4, WINDOW, 3) for _ in range(20)]

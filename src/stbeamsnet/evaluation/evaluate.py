@@ -127,18 +127,20 @@ def verdict(folds: dict[str, Forecasts], methods: list[str], cfg: EvaluateConfig
     losses = {m: np.concatenate([epoch_losses(fc, m) for fc in folds.values()]) for m in methods}
     group = np.concatenate([np.full(len(epoch_losses(fc, MA)), i) for i, fc in enumerate(folds.values())])
     overall = uncertainty.compare(errors, cluster, MA, cfg.bootstrap, rng)
+    floor = overall[ORACLE]["rmse"] if ORACLE in overall else float("nan")
     for m in methods:
         overall[m].update(uncertainty.diebold_mariano(losses[m], losses[MA], group))
-        overall[m]["x_oracle"] = overall[m]["rmse"] / overall[ORACLE]["rmse"]
+        overall[m]["x_oracle"] = overall[m]["rmse"] / floor
     per_fold = {}
     for name, fc in folds.items():
         draws = fc.table["draw"].nunique()
         blocks = np.tile(uncertainty.blocks(len(fc.table) // draws, cfg.block_epochs), draws)
         out = uncertainty.compare({m: squared_errors(fc, m) for m in methods}, blocks, MA, cfg.bootstrap, rng)
         loss_ma = epoch_losses(fc, MA)
+        floor = out[ORACLE]["rmse"] if ORACLE in out else float("nan")
         for m in methods:
             out[m].update(uncertainty.diebold_mariano(epoch_losses(fc, m), loss_ma, np.zeros(len(loss_ma), int)))
-            out[m]["x_oracle"] = out[m]["rmse"] / out[ORACLE]["rmse"]
+            out[m]["x_oracle"] = out[m]["rmse"] / floor
         per_fold[name] = out
     seeds = {
         m: [

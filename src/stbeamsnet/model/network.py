@@ -35,12 +35,15 @@ from stbeamsnet.model.blocks import FFN, PMA, SAB
 class ModelConfig:
     alpha: int = 2  # patch-embedding kernel size, in patches (Table 1)
     beta: int = 1  # patch-embedding stride, in patches
-    gamma: int = 1  # patch size: samples per patch
+    gamma: int = 1  # patch size: samples per patch of the IMU branch
     D: int = 128  # Conv1d filters = latent width of every block
     h: int = 8  # attention heads; D must be divisible by h
     ffe: int = 256  # feed-forward expansion: hidden width of every FFN
     b: int = 2  # SABs stacked in each encoder
     k: int = 3  # PMA seed vectors: each branch outputs k x D
+    dvl_gamma: int = 1  # patch size of the DVL branch (Table 1's gamma = 1 serves both branches)
+    integrals: bool = False  # add each IMU channel's integral to the target epoch as a channel (velocity and
+    # attitude increments since every sample, so since every past DVL vector)
 
 
 def n_patches(length: int, gamma: int) -> int:
@@ -57,6 +60,10 @@ def check_config(cfg: ModelConfig, imu_len: int, dvl_len: int) -> None:
     """Returns nothing; raises ConfigError naming the model.<key> if cfg cannot take these lengths."""
     for f in fields(cfg):
         v = getattr(cfg, f.name)
+        if f.name == "integrals":
+            if not isinstance(v, bool):
+                raise ConfigError(f"model.integrals must be true or false, got {v!r}")
+            continue
         if not isinstance(v, numbers.Integral) or isinstance(v, bool):
             raise ConfigError(f"model.{f.name} must be an integer, got {v!r}")
         if v < 1:
@@ -71,14 +78,14 @@ def check_config(cfg: ModelConfig, imu_len: int, dvl_len: int) -> None:
             f"model.beta={cfg.beta} must be <= model.alpha={cfg.alpha}: a stride longer than "
             "the kernel would skip samples"
         )
-    for branch, length in (("IMU", imu_len), ("DVL", dvl_len)):
-        if cfg.gamma > length:
-            raise ConfigError(f"model.gamma={cfg.gamma} is longer than the {branch} branch's {length} samples")
-        patches = n_patches(length, cfg.gamma)
+    for branch, length, key, gamma in (("IMU", imu_len, "gamma", cfg.gamma), ("DVL", dvl_len, "dvl_gamma", cfg.dvl_gamma)):
+        if gamma > length:
+            raise ConfigError(f"model.{key}={gamma} is longer than the {branch} branch's {length} samples")
+        patches = n_patches(length, gamma)
         if cfg.alpha > patches:
             raise ConfigError(
                 f"model.alpha={cfg.alpha} is longer than the {branch} branch's {patches} patches "
-                f"({length} samples, model.gamma={cfg.gamma}); need model.alpha <= {patches}"
+                f"({length} samples, model.{key}={gamma}); need model.alpha <= {patches}"
             )
 
 
@@ -108,10 +115,10 @@ class PatchEmbedding(nn.Module):
 class Branch(nn.Module):
     """One sensor's path: patch embedding -> b SABs -> FFN(SAB(PMA_k(Z))), (B, L, C) -> (B, k, D)."""
 
-    def __init__(self, cfg: ModelConfig, channels: int):
+    def __init__(self, cfg: ModelConfig, channels: int, gamma: int):
         super().__init__()
         D, h, ffe = cfg.D, cfg.h, cfg.ffe
-        self.embed = PatchEmbedding(channels, D, cfg.alpha, cfg.beta, cfg.gamma)
+        self.embed = PatchEmbedding(channels, D, cfg.alpha, cfg.beta, gamma)
         self.encoder = nn.ModuleList(SAB(D, h, ffe) for _ in range(cfg.b))
         self.pma = PMA(D, h, ffe, cfg.k)
         self.sab = SAB(D, h, ffe)
@@ -138,12 +145,12 @@ class STBeamsNet(nn.Module):
         super().__init__()
         check_config(cfg, imu_len, dvl_len)
         self.cfg = cfg
-        self.imu_branch = Branch(cfg, imu_channels)
-        self.dvl_branch = Branch(cfg, dvl_channels)
+        self.imu_branch = Branch(cfg, imu_channels, cfg.gamma)
+        self.dvl_branch = Branch(cfg, dvl_channels, cfg.dvl_gamma)
         self.head = nn.Sequential(nn.Linear(2 * cfg.k * cfg.D, cfg.D), nn.ReLU(), nn.Linear(cfg.D, 3))
 
     def forward(self, imu, dvl):
-        """Returns the forecast velocity (B, 3) from imu (B, imu_len, 6) and dvl (B, n, 3), normalised."""
+        """Returns the forecast velocity (B, 3) from imu (B, imu_len, C) and dvl (B, n, 3), normalised."""
         a = self.imu_branch(imu).flatten(1)  # (B, k*D)
         c = self.dvl_branch(dvl).flatten(1)  # (B, k*D)
         return self.head(torch.cat([a, c], dim=1))  # (B, 3)
@@ -152,3 +159,10 @@ class STBeamsNet(nn.Module):
 def count_parameters(model: nn.Module) -> int:
     """Returns the number of trainable parameters."""
     return sum(p.numel() for p in model.parameters() if p.requires_grad)
+
+
+def integrals(imu: torch.Tensor) -> torch.Tensor:
+    """Returns each channel's sum over the samples after each sample (B, L, C): the increment of velocity (acc) and
+    attitude (gyro) from that sample to the target epoch, in samples; the normalisation takes the time step."""
+    total = torch.flip(torch.cumsum(torch.flip(imu, [1]), dim=1), [1])  # sum over s >= t
+    return total - imu  # (B, L, C)

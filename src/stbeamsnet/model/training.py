@@ -25,7 +25,7 @@ from torch.utils.data import DataLoader, Sampler, TensorDataset
 from stbeamsnet.data.beams import NoiseConfig, redraw_past
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
-from stbeamsnet.model.network import ModelConfig, STBeamsNet
+from stbeamsnet.model.network import ModelConfig, STBeamsNet, integrals
 
 # Lightning's advice that does not apply here: the fingerprint lives beside the checkpoints, and
 # a few hundred samples make few batches.
@@ -79,6 +79,13 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"train.lr must be > 0 and train.weight_decay >= 0, got {cfg.lr} and {cfg.weight_decay}")
 
 
+def integral_stats(imu: np.ndarray, stats: dict) -> dict[str, list[float]]:
+    """Return imu_mean and imu_std (12,): the given ones of the 6 channels, then those of their integrals."""
+    values = integrals(torch.from_numpy(np.ascontiguousarray(imu, dtype=np.float32))).double().numpy()
+    mean, std = values.mean(axis=(0, 1)), np.maximum(values.std(axis=(0, 1)), 1e-6)
+    return {"imu_mean": [*stats["imu_mean"], *mean.tolist()], "imu_std": [*stats["imu_std"], *std.tolist()]}
+
+
 def residual_stats(target: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[float]]:
     """Return mean and std (3,) of target - mean(dvl_past) on the given samples."""
     r = target.astype(np.float64) - dvl_past.astype(np.float64).mean(axis=1)
@@ -104,11 +111,15 @@ class ForecastModule(L.LightningModule):
         self.save_hyperparameters()
         if target not in ("residual", "velocity"):
             raise ConfigError(f"train.target must be 'residual' or 'velocity', got {target!r}")
-        self.net = STBeamsNet(ModelConfig(**model), imu_len=imu_len, imu_channels=6, dvl_len=dvl_len, dvl_channels=3)
+        cfg = ModelConfig(**model)
+        channels = 12 if cfg.integrals else 6
+        self.net = STBeamsNet(cfg, imu_len=imu_len, imu_channels=channels, dvl_len=dvl_len, dvl_channels=3)
         for name in ("imu_mean", "imu_std", "v_mean", "v_std", "r_mean", "r_std"):
             self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
 
     def _inputs(self, imu, dvl):
+        if self.hparams.model.get("integrals"):
+            imu = torch.cat([imu, integrals(imu)], dim=2)  # (B, L, 12)
         return (imu - self.imu_mean) / self.imu_std, (dvl - self.v_mean) / self.v_std
 
     def _scaled_target(self, target, dvl):
@@ -239,6 +250,8 @@ def fit(
     torch.set_num_threads(cfg.threads)
     L.seed_everything(seed, workers=True, verbose=False)
     stats = {**stats, **residual_stats(train["target"], train["dvl_past"])}
+    if model.integrals:  # the integral channels are normalised by their own spread on the fit samples
+        stats = {**stats, **integral_stats(train["imu"], stats)}
     module = ForecastModule(
         asdict(model),
         stats,

@@ -39,7 +39,7 @@ def headline(metrics: dict) -> list[Block]:
     seeds = len(overall[MODEL]["per_seed_rmse"]) if MODEL in overall else 0
     lines.append(
         f"Over {settings['noise_draws']} DVL noise draws per outage epoch and {seeds} training seeds; "
-        f"MA {fmt(overall[MA]['rmse'], 4)} m/s, the oracle {fmt(overall[ORACLE]['rmse'], 4)} m/s "
+        f"MA {fmt(overall[MA]['rmse'], 4)} m/s, the oracle {fmt(overall.get(ORACLE, {}).get('rmse'), 4)} m/s "
         '(section "How sure is this").'
     )
     protocol = metrics.get("paper_protocol", {}).get("overall", {})

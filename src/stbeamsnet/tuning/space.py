@@ -28,7 +28,7 @@ class SpaceConfig:
 
 def alpha_bounds(space: SpaceConfig, base: ModelConfig, imu_len: int, dvl_len: int) -> tuple[int, int]:
     """Return the alpha range every trial may draw: fits both branches and leaves room for beta."""
-    cap = min(n_patches(imu_len, base.gamma), n_patches(dvl_len, base.gamma))
+    cap = min(n_patches(imu_len, base.gamma), n_patches(dvl_len, base.dvl_gamma))
     beta_low = space.beta[0] if space.beta else base.beta
     low, high = space.alpha if space.alpha else (base.alpha, base.alpha)
     return max(low, beta_low), min(high, cap)
@@ -60,10 +60,10 @@ def check_space(space: SpaceConfig, base: ModelConfig, imu_len: int, dvl_len: in
     if space.alpha is None and beta_low > base.alpha:
         raise ConfigError(f"tune.space.beta: starts at {beta_low}, above model.alpha={base.alpha}")
     if low > high:
-        cap = min(n_patches(imu_len, base.gamma), n_patches(dvl_len, base.gamma))
+        cap = min(n_patches(imu_len, base.gamma), n_patches(dvl_len, base.dvl_gamma))
         raise ConfigError(
             f"tune.space.alpha: no kernel fits: the DVL branch has {cap} patches ({dvl_len} vectors, "
-            f"model.gamma={base.gamma}) and beta starts at {beta_low}"
+            f"model.dvl_gamma={base.dvl_gamma}) and beta starts at {beta_low}"
         )
     heads = space.h or (base.h,)
     for D in space.D or (base.D,):
