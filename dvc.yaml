@@ -107,6 +107,7 @@ stages:
       - train.optimizer
       - train.weight_decay
       - train.schedule
+      - train.mirror
       - seed                  # the test noise draws
       - evaluate.noise_draws
       - dataset.train_on
@@ -229,6 +230,7 @@ stages:
       - train.optimizer
       - train.weight_decay
       - train.schedule
+      - train.mirror
       - train.threads
       - dataset.train_on
       - dataset.noise

@@ -107,6 +107,7 @@ train:
   optimizer: adamw
   weight_decay: 0.01
   schedule: onecycle
+  mirror: false
 paper_setup:
   seeds:
   - 42
@@ -132,6 +133,7 @@ paper_setup:
     optimizer: adam
     weight_decay: 0.0
     schedule: constant
+    mirror: false
 evaluate:
   noise_draws: 5
   bootstrap: 2000

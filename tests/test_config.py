@@ -16,7 +16,8 @@ def test_profiles_change_what_they_claim():
     assert tiny["profile_name"] == "tiny" and tiny["simulate"]["n_missions"] == 3
     assert len(tiny["split"]["test_missions"]) == tiny["simulate"]["n_missions"]
     assert paper["simulate"]["duration_s"] * paper["simulate"]["n_missions"] == pytest.approx(13887, abs=10)
-    assert paper["model"] == {"alpha": 2, "beta": 1, "gamma": 1, "D": 128, "h": 8, "ffe": 256, "b": 2, "k": 3}
+    table1 = {"alpha": 2, "beta": 1, "gamma": 1, "D": 128, "h": 8, "ffe": 256, "b": 2, "k": 3}
+    assert paper["paper_setup"]["model"] == {**table1, "dvl_gamma": 1, "integrals": False}
 
 
 def test_override_reaches_the_composition():

@@ -44,3 +44,19 @@ def load(path) -> dict[str, np.ndarray]:
                 f"{path}: no {missing[0]} array, written by an older dataset stage; rerun it (dvc repro dataset)"
             )
         return {name: f[name] for name in ARRAYS}
+
+
+# Reflection across the vehicle's x-z plane (y -> -y): a turn to port becomes the same turn to starboard.
+# Velocity, specific force and the DVL vectors are vectors (y flips); the angular rate is a pseudovector
+# (its x and z components flip, y stays), so the sway that goes with the yaw rate keeps its sign.
+MIRROR_IMU = np.array([1, -1, 1, -1, 1, -1], dtype=np.float32)  # acc x, y, z, gyro x, y, z
+MIRROR_VECTOR = np.array([1, -1, 1], dtype=np.float32)
+
+
+def mirrored(samples: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Return the samples reflected across the vehicle's x-z plane (the Earth's rate, 7e-5 rad/s, aside)."""
+    out = dict(samples)
+    out["imu"] = samples["imu"] * MIRROR_IMU
+    for name in ("dvl_past", "dvl_past_clean", "target"):
+        out[name] = samples[name] * MIRROR_VECTOR
+    return out

@@ -117,52 +117,51 @@ def epoch_losses(fc: Forecasts, method: str) -> np.ndarray:
     return squared_errors(fc, method).reshape(-1, draws, len(fc.table) // draws).mean(axis=(0, 1))
 
 
+def judge(
+    errors: dict, cluster: np.ndarray, losses: dict, group: np.ndarray, cfg: EvaluateConfig, rng: np.random.Generator
+) -> dict[str, dict]:
+    """Return every method's RMSE and improvement over MA with their CIs, its multiple of the oracle's RMSE and
+    its Diebold-Mariano test against MA, from squared errors (S, R) by cluster and per-epoch losses by group."""
+    out = uncertainty.compare(errors, cluster, MA, cfg.bootstrap, rng)
+    floor = out[ORACLE]["rmse"] if ORACLE in out else float("nan")
+    for m, values in out.items():
+        values.update(uncertainty.diebold_mariano(losses[m], losses[MA], group))
+        values["x_oracle"] = values["rmse"] / floor
+    return out
+
+
 def verdict(folds: dict[str, Forecasts], methods: list[str], cfg: EvaluateConfig, seed: int) -> dict:
-    """Return, pooled and per fold, every method's RMSE with its CI, its improvement over MA with its CI, its
-    multiple of the oracle's RMSE and the Diebold-Mariano test against MA."""
+    """Return, pooled over the missions and per fold, every method's `judge`ment and each seed's pooled RMSE.
+
+    Pooled, a cluster is a mission; within a fold, a block of `cfg.block_epochs` consecutive outage epochs
+    (the same block in every noise draw).
+    """
     rng = np.random.default_rng([seed, 2])
-    names = list(folds)
-    cluster = np.concatenate([np.full(len(fc.table), i) for i, fc in enumerate(folds.values())])
-    errors = {m: np.concatenate([squared_errors(fc, m) for fc in folds.values()], axis=1) for m in methods}
-    losses = {m: np.concatenate([epoch_losses(fc, m) for fc in folds.values()]) for m in methods}
-    group = np.concatenate([np.full(len(epoch_losses(fc, MA)), i) for i, fc in enumerate(folds.values())])
-    overall = uncertainty.compare(errors, cluster, MA, cfg.bootstrap, rng)
-    floor = overall[ORACLE]["rmse"] if ORACLE in overall else float("nan")
-    for m in methods:
-        overall[m].update(uncertainty.diebold_mariano(losses[m], losses[MA], group))
-        overall[m]["x_oracle"] = overall[m]["rmse"] / floor
+    errors = {fold: {m: squared_errors(fc, m) for m in methods} for fold, fc in folds.items()}
+    losses = {fold: {m: epoch_losses(fc, m) for m in methods} for fold, fc in folds.items()}
     per_fold = {}
-    for name, fc in folds.items():
+    for fold, fc in folds.items():
         draws = fc.table["draw"].nunique()
         blocks = np.tile(uncertainty.blocks(len(fc.table) // draws, cfg.block_epochs), draws)
-        out = uncertainty.compare({m: squared_errors(fc, m) for m in methods}, blocks, MA, cfg.bootstrap, rng)
-        loss_ma = epoch_losses(fc, MA)
-        floor = out[ORACLE]["rmse"] if ORACLE in out else float("nan")
-        for m in methods:
-            out[m].update(uncertainty.diebold_mariano(epoch_losses(fc, m), loss_ma, np.zeros(len(loss_ma), int)))
-            out[m]["x_oracle"] = out[m]["rmse"] / floor
-        per_fold[name] = out
-    seeds = {
-        m: [
-            float(np.sqrt(np.mean(np.concatenate([squared_errors(fc, m)[s] for fc in folds.values()]))))
-            for s in range(len(method_rows(next(iter(folds.values())), m)))
-        ]
-        for m in methods
-    }
+        single = np.zeros(len(losses[fold][MA]), dtype=int)
+        per_fold[fold] = judge(errors[fold], blocks, losses[fold], single, cfg, rng)
+    stacked = {m: np.concatenate([errors[f][m] for f in folds], axis=1) for m in methods}
+    cluster = np.concatenate([np.full(len(fc.table), i) for i, fc in enumerate(folds.values())])
+    group = np.concatenate([np.full(len(losses[f][MA]), i) for i, f in enumerate(folds)])
+    overall = judge(
+        stacked, cluster, {m: np.concatenate([losses[f][m] for f in folds]) for m in methods}, group, cfg, rng
+    )
     for m in methods:
-        overall[m]["per_seed_rmse"] = seeds[m]
-    return {
-        "overall": overall,
-        "folds": per_fold,
-        "settings": {
-            "ci_level": uncertainty.CI_LEVEL,
-            "bootstrap": cfg.bootstrap,
-            "noise_draws": cfg.noise_draws,
-            "block_epochs": cfg.block_epochs,
-            "clusters": "missions (pooled), blocks of outage epochs (per fold); a network's seeds resampled on top",
-            "folds": names,
-        },
+        overall[m]["per_seed_rmse"] = np.sqrt(stacked[m].mean(axis=1)).tolist()
+    settings = {
+        "ci_level": uncertainty.CI_LEVEL,
+        "bootstrap": cfg.bootstrap,
+        "noise_draws": cfg.noise_draws,
+        "block_epochs": cfg.block_epochs,
+        "folds": list(folds),
+        "clusters": "missions (pooled), blocks of outage epochs (per fold); a network's seeds on top",
     }
+    return {"overall": overall, "folds": per_fold, "settings": settings}
 
 
 def evaluate(

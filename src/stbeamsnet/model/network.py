@@ -78,7 +78,10 @@ def check_config(cfg: ModelConfig, imu_len: int, dvl_len: int) -> None:
             f"model.beta={cfg.beta} must be <= model.alpha={cfg.alpha}: a stride longer than "
             "the kernel would skip samples"
         )
-    for branch, length, key, gamma in (("IMU", imu_len, "gamma", cfg.gamma), ("DVL", dvl_len, "dvl_gamma", cfg.dvl_gamma)):
+    for branch, length, key, gamma in (
+        ("IMU", imu_len, "gamma", cfg.gamma),
+        ("DVL", dvl_len, "dvl_gamma", cfg.dvl_gamma),
+    ):
         if gamma > length:
             raise ConfigError(f"model.{key}={gamma} is longer than the {branch} branch's {length} samples")
         patches = n_patches(length, gamma)

@@ -23,6 +23,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler, TensorDataset
 
 from stbeamsnet.data.beams import NoiseConfig, redraw_past
+from stbeamsnet.data.samples import concat, mirrored
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
 from stbeamsnet.model.network import ModelConfig, STBeamsNet, integrals
@@ -60,6 +61,7 @@ class TrainConfig:
     optimizer: str = "adamw"  # adam | adamw
     weight_decay: float = 0.01  # AdamW's decoupled weight decay (adam: L2 in the gradient)
     schedule: str = "onecycle"  # constant | onecycle | cosine, over max_epochs
+    mirror: bool = False  # also train on every fit sample reflected across the vehicle's x-z plane
 
 
 def check_train(cfg: TrainConfig) -> None:
@@ -249,6 +251,8 @@ def fit(
     """
     torch.set_num_threads(cfg.threads)
     L.seed_everything(seed, workers=True, verbose=False)
+    if cfg.mirror:  # port and starboard turns are the same physics: twice the motions to learn from
+        train = concat([train, mirrored(train)])
     stats = {**stats, **residual_stats(train["target"], train["dvl_past"])}
     if model.integrals:  # the integral channels are normalised by their own spread on the fit samples
         stats = {**stats, **integral_stats(train["imu"], stats)}

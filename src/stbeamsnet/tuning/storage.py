@@ -105,6 +105,7 @@ def study_name(tune: TuneConfig, objective: Objective) -> str:
             t.schedule,
             t.fresh_noise,
             t.imu_intervals,
+            t.mirror,
         ],
         "seed": objective.seed,
         "data": [digest(objective.train), digest(objective.val)],
