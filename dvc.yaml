@@ -108,6 +108,7 @@ stages:
       - train.weight_decay
       - train.schedule
       - train.mirror
+      - train.val_draws
       - seed                  # the test noise draws
       - evaluate.noise_draws
       - dataset.train_on
@@ -231,6 +232,7 @@ stages:
       - train.weight_decay
       - train.schedule
       - train.mirror
+      - train.val_draws
       - train.threads
       - dataset.train_on
       - dataset.noise

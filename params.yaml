@@ -108,6 +108,7 @@ train:
   weight_decay: 0.01
   schedule: onecycle
   mirror: false
+  val_draws: 1
 paper_setup:
   seeds:
   - 42
@@ -134,6 +135,7 @@ paper_setup:
     weight_decay: 0.0
     schedule: constant
     mirror: false
+    val_draws: 1
 evaluate:
   noise_draws: 5
   bootstrap: 2000

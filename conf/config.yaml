@@ -108,12 +108,14 @@ train:
   weight_decay: 0.01
   schedule: onecycle      # constant | onecycle | cosine, over max_epochs
   mirror: false           # also train on every fit sample reflected across the vehicle's x-z plane
+  val_draws: 1            # validation under this many noise draws (the dataset's, then fixed fresh ones)
 
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
   seeds: [42]
   model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false}   # Table 1
   train: {lr: 0.001, batch_size: 64, max_epochs: 12, patience: 4, target: residual, fresh_noise: false,
-          imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant, mirror: false}
+          imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant, mirror: false,
+          val_draws: 1}
 
 evaluate:
   noise_draws: 5          # test DVL noise realisations per outage epoch; draw 0 is the dataset's (the paper's protocol)

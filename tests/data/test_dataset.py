@@ -88,8 +88,8 @@ def test_the_mirror_image_of_a_turn_is_the_same_turn_the_other_way():
 
     s = build_windows(mission_table(30, window=10), "M", CLEAN, OutageConfig(4, 1), np.random.default_rng(0), window=10)
     m = mirrored(s)
-    np.testing.assert_array_equal(m["target"][:, 1], -s["target"][:, 1])          # sway velocity flips
+    np.testing.assert_array_equal(m["target"][:, 1], -s["target"][:, 1])  # sway velocity flips
     np.testing.assert_array_equal(m["dvl_past"][..., [0, 2]], s["dvl_past"][..., [0, 2]])
     np.testing.assert_array_equal(m["imu"][..., [1, 3, 5]], -s["imu"][..., [1, 3, 5]])  # acc y, roll and yaw rates
     np.testing.assert_array_equal(m["imu"][..., [0, 2, 4]], s["imu"][..., [0, 2, 4]])  # acc x, z, pitch rate
-    assert m["epoch"] is s["epoch"] and np.array_equal(mirrored(m)["imu"], s["imu"])   # twice is the identity
+    assert m["epoch"] is s["epoch"] and np.array_equal(mirrored(m)["imu"], s["imu"])  # twice is the identity

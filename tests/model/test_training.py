@@ -201,11 +201,32 @@ def test_one_cycle_adamw_peaks_at_the_configured_rate_and_ends_near_zero():
 def test_integral_channels_are_the_increments_to_the_target_epoch_and_normalised_on_the_fit_samples():
     imu = torch.arange(12.0).reshape(1, 4, 3)  # 4 samples of 3 channels
     out = integrals(imu)
-    np.testing.assert_array_equal(out[0, :, 0].numpy(), [3 + 6 + 9, 6 + 9, 9, 0])   # what comes after each
+    np.testing.assert_array_equal(out[0, :, 0].numpy(), [3 + 6 + 9, 6 + 9, 9, 0])  # what comes after each
     cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
-    module = fit(TRAIN, VAL, STATS, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=True), cfg, seed=0,
-                 progress=False)
+    module = fit(
+        TRAIN, VAL, STATS, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=True), cfg, seed=0, progress=False
+    )
     assert module.imu_mean.shape == (12,) and module.net.imu_branch.embed.conv.in_channels == 12
     values = integrals(torch.from_numpy(TRAIN["imu"])).double()
     np.testing.assert_allclose(module.imu_mean[6:].numpy(), values.mean(dim=(0, 1)).numpy(), rtol=1e-5)
     assert forecast(module, VAL["imu"], VAL["dvl_past"]).shape == (len(VAL["target"]), 3)
+
+
+def test_validation_under_several_noise_draws_keeps_the_datasets_draw_first(monkeypatch):
+    import stbeamsnet.model.training as training
+
+    seen = {}
+    real = training.WindowsDataModule
+
+    def spy(train, val, *args, **kwargs):
+        seen["val"] = val
+        return real(train, val, *args, **kwargs)
+
+    monkeypatch.setattr(training, "WindowsDataModule", spy)
+    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1, val_draws=3)
+    fit(TRAIN, VAL, STATS, TINY, cfg, seed=0, progress=False, noise=NoiseConfig())
+    n = len(VAL["target"])
+    assert len(seen["val"]["target"]) == 3 * n
+    np.testing.assert_array_equal(seen["val"]["dvl_past"][:n], VAL["dvl_past"])
+    assert not np.allclose(seen["val"]["dvl_past"][n : 2 * n], VAL["dvl_past"])
+    np.testing.assert_array_equal(seen["val"]["target"][2 * n :], VAL["target"])   # the truth stays the truth

@@ -62,6 +62,7 @@ class TrainConfig:
     weight_decay: float = 0.01  # AdamW's decoupled weight decay (adam: L2 in the gradient)
     schedule: str = "onecycle"  # constant | onecycle | cosine, over max_epochs
     mirror: bool = False  # also train on every fit sample reflected across the vehicle's x-z plane
+    val_draws: int = 1  # validation under this many noise draws (the dataset's, then fixed fresh ones)
 
 
 def check_train(cfg: TrainConfig) -> None:
@@ -74,7 +75,7 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"train.setup must be 'configured' or 'paper', got {cfg.setup!r}")
     if not cfg.seeds or len(set(cfg.seeds)) != len(cfg.seeds):
         raise ConfigError(f"train.seeds must be a list of distinct seeds, got {list(cfg.seeds)}")
-    for key in ("batch_size", "max_epochs", "patience", "threads", "imu_intervals"):
+    for key in ("batch_size", "max_epochs", "patience", "threads", "imu_intervals", "val_draws"):
         if getattr(cfg, key) < 1:
             raise ConfigError(f"train.{key} must be >= 1, got {getattr(cfg, key)}")
     if cfg.lr <= 0 or cfg.weight_decay < 0:
@@ -253,6 +254,14 @@ def fit(
     L.seed_everything(seed, workers=True, verbose=False)
     if cfg.mirror:  # port and starboard turns are the same physics: twice the motions to learn from
         train = concat([train, mirrored(train)])
+    if cfg.val_draws > 1 and noise is not None:  # one draw's validation loss jumps from epoch to epoch
+        val = concat(
+            [val]
+            + [
+                {**val, "dvl_past": redraw_past(val["dvl_past_clean"], noise, np.random.default_rng([seed, d, 2]))}
+                for d in range(1, cfg.val_draws)
+            ]
+        )
     stats = {**stats, **residual_stats(train["target"], train["dvl_past"])}
     if model.integrals:  # the integral channels are normalised by their own spread on the fit samples
         stats = {**stats, **integral_stats(train["imu"], stats)}

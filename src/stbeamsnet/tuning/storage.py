@@ -106,6 +106,7 @@ def study_name(tune: TuneConfig, objective: Objective) -> str:
             t.fresh_noise,
             t.imu_intervals,
             t.mirror,
+            t.val_draws,
         ],
         "seed": objective.seed,
         "data": [digest(objective.train), digest(objective.val)],
