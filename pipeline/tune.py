@@ -46,12 +46,12 @@ def main(cfg) -> None:
 
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = open_study(storage, study_name(tune, objective), tune)
-    track = runs.open_tracking(cfg.mlflow.tracking_uri, cfg.mlflow.experiment, study, plain(cfg), storage.lock)
-    print(f"tune: study {study.study_name} in {storage.url}, {trials.finished(study)}/{tune.n_trials} finished")
-    ran = trials.run_trials(study, storage, objective, tune, track, wait=not tune.worker)
+    study, created = open_study(storage, study_name(tune, objective), tune)
+    track = runs.open_tracking(cfg.mlflow.tracking_uri, cfg.mlflow.experiment, study, plain(cfg), created)
+    print(f"tune: study {study.study_name} in {storage.url}, {trials.counted(study)}/{tune.n_trials} counted")
+    ran = trials.run_trials(study, objective, tune, track, wait=not tune.worker)
     if tune.worker:
-        print(f"tune: worker ran {ran} trials; {trials.finished(study)}/{tune.n_trials} finished")
+        print(f"tune: worker ran {ran} trials; {trials.counted(study)}/{tune.n_trials} counted")
         return
     ensure_default_study_file(paths.study)
     summary = results.finish(study, objective, test_s, tune, paths, storage, track, started)

@@ -1,4 +1,5 @@
-"""MLflow: one SQLite store `mlflow.db` at the repository root, artifacts in `mlartifacts/` beside it.
+"""MLflow: by default one SQLite store `mlflow.db` at the repository root, artifacts in `mlartifacts/`
+beside it; `mlflow.tracking_uri=http://HOST:PORT` logs to a tracking server instead (`make server`).
 
 Every pipeline execution gets a parent run; each fold's training is a child run inside it. The
 folds run as separate DVC stages (separate processes), so a parent is found again by a key: the
@@ -8,6 +9,8 @@ in the newest parent with that key starts a new parent: a new execution.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import subprocess
@@ -75,20 +78,49 @@ def flatten(params: dict, prefix: str = "") -> dict[str, str]:
     return flat
 
 
+@contextlib.contextmanager
+def _first_use_lock(uri: str):
+    """Hold a lock beside an SQLite store during the block: the first process to open it creates its
+    tables, and MLflow does not guard against two doing so at once. Other stores need none."""
+    if not uri.startswith("sqlite:///"):
+        yield
+        return
+    with open(f"{uri[len('sqlite:///') :]}.lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)  # released by the kernel if the process dies
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def client(uri: str | None = None):
-    """Return an MlflowClient on the tracking store."""
+    """Return an MlflowClient on the tracking store, its tables created if missing."""
     from mlflow.tracking import MlflowClient
 
-    return MlflowClient(tracking_uri=tracking_uri(uri))
+    uri = tracking_uri(uri)
+    mlflow_client = MlflowClient(tracking_uri=uri)
+    with _first_use_lock(uri):
+        mlflow_client.search_experiments(max_results=1)
+    return mlflow_client
 
 
 def experiment_id(mlflow_client, name: str) -> str:
-    """Return the id of experiment `name`, created with its artifacts beside the store if missing."""
+    """Return the id of experiment `name`, created if missing (artifacts beside a local store; a server's
+    own artifact root otherwise)."""
+    from mlflow.exceptions import MlflowException
+
     found = mlflow_client.get_experiment_by_name(name)
     if found is not None:
         return found.experiment_id
-    artifacts = (repo_root() / "mlartifacts" / name).as_uri()
-    return mlflow_client.create_experiment(name, artifact_location=artifacts)
+    local = not mlflow_client.tracking_uri.startswith(("http://", "https://"))
+    artifacts = (repo_root() / "mlartifacts" / name).as_uri() if local else None
+    try:
+        return mlflow_client.create_experiment(name, artifact_location=artifacts)
+    except MlflowException:  # another process created it since
+        found = mlflow_client.get_experiment_by_name(name)
+        if found is None:
+            raise
+        return found.experiment_id
 
 
 def parent_key(params: dict) -> str:

@@ -1,4 +1,5 @@
-"""The Optuna stage: dependent draws, storage, pruning, resume after SIGKILL, two workers, no leakage."""
+"""The Optuna stage: dependent draws, storage, pruning, resume after SIGKILL, three workers with one killed on
+SQLite, the journal file and PostgreSQL, no leakage."""
 
 import hashlib
 import json
@@ -35,7 +36,7 @@ from stbeamsnet.tuning.runs import open_tracking
 from stbeamsnet.tuning.settings import Objective, TuneConfig, check_settings, pick_fold
 from stbeamsnet.tuning.space import SpaceConfig, alpha_bounds, check_space, suggest
 from stbeamsnet.tuning.storage import open_storage, open_study, study_name
-from stbeamsnet.tuning.trials import finished, run_trials
+from stbeamsnet.tuning.trials import COUNTED, counted, run_trials
 from tables import mission_table
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -94,8 +95,8 @@ def make_objective(samples: dict, max_epochs: int = 2) -> tuple[Objective, dict]
 def open_all(folder: Path, tune: TuneConfig, objective: Objective, storage: str | None = None):
     """Return (storage, study, tracking) of the test study in `folder`."""
     store = open_storage(storage, folder / "study.db", tune.heartbeat_s)
-    study = open_study(store, study_name(tune, objective), tune)
-    track = open_tracking(f"sqlite:///{folder / 'mlflow.db'}", "tests", study, {"test": 1}, store.lock)
+    study, created = open_study(store, study_name(tune, objective), tune)
+    track = open_tracking(f"sqlite:///{folder / 'mlflow.db'}", "tests", study, {"test": 1}, created)
     return store, study, track
 
 
@@ -104,12 +105,12 @@ def worker_main(args: str) -> None:
     a = json.loads(args)
     objective, _ = make_objective(make_samples(), max_epochs=a["max_epochs"])
     tune = TuneConfig(n_trials=a["n_trials"], max_epochs=a["max_epochs"], space=SPACE, **NO_PRUNING)
-    store, study, track = open_all(Path(a["dir"]), tune, objective, a.get("storage"))
-    if a.get("barrier"):  # start the trials of both workers at the same moment
+    if a.get("barrier"):  # open the storage (maybe not there yet) and run trials with the others at once
         Path(a["barrier"] + f".ready{os.getpid()}").touch()
         while not Path(a["barrier"]).exists():
-            time.sleep(0.01)
-    run_trials(study, store, objective, tune, track, wait=a["wait"])
+            time.sleep(0.001)
+    _, study, track = open_all(Path(a["dir"]), tune, objective, a.get("storage"))
+    run_trials(study, objective, tune, track, wait=a["wait"])
 
 
 def start_worker(folder: Path, **args) -> subprocess.Popen:
@@ -233,7 +234,7 @@ def test_storage_syntax(tmp_path):
     assert isinstance(default.optuna, optuna.storages.RDBStorage) and (tmp_path / "tuning" / "study.db").exists()
     journal = open_storage(str(tmp_path / "study.log"), tmp_path / "tuning" / "study.db", 1)
     assert isinstance(journal.optuna, optuna.storages.JournalStorage)
-    assert journal.lock == Path(f"{tmp_path / 'study.log'}.claim")
+    assert optuna.storages._heartbeat.is_heartbeat_enabled(journal.optuna)  # a killed trial is retried there too
     url = open_storage(f"sqlite:///{tmp_path / 'other.db'}", tmp_path / "tuning" / "study.db", 1)
     assert url.url == f"sqlite:///{tmp_path / 'other.db'}" and (tmp_path / "other.db").exists()
 
@@ -266,7 +267,7 @@ def test_bad_trials_are_pruned_and_recorded_and_more_trials_continue_the_study(s
     fixed = {"alpha": 1, "beta": 1, "D": 8, "h": 2, "ffe": 8, "b": 1, "k": 1}
     study.enqueue_trial({**fixed, "lr": 1e-2})
     study.enqueue_trial({**fixed, "lr": 1e-7})  # learns nothing: worse than trial 0 after one epoch
-    assert run_trials(study, store, objective, tune, track) == 2
+    assert run_trials(study, objective, tune, track) == 2
     first, second = study.trials
     assert first.state == TrialState.COMPLETE and sorted(first.intermediate_values) == [0, 1, 2, 3, 4]
     assert first.value == min(first.intermediate_values.values())
@@ -287,9 +288,9 @@ def test_bad_trials_are_pruned_and_recorded_and_more_trials_continue_the_study(s
 
     # Raising n_trials continues the same study: exactly one more trial, the first two untouched.
     more = replace(tune, n_trials=3)
-    assert run_trials(study, store, objective, more, track) == 1
+    assert run_trials(study, objective, more, track) == 1
     assert [t.value for t in study.trials[:2]] == [first.value, second.value]
-    assert finished(study) == 3 and len(study.trials) == 3
+    assert counted(study) == 3 and len(study.trials) == 3
 
 
 def test_the_study_never_reads_the_test_mission(study_dir):
@@ -298,8 +299,8 @@ def test_the_study_never_reads_the_test_mission(study_dir):
     objective, test = make_objective(samples)
     assert np.isnan(test["imu"]).all() and not np.isnan(objective.train["imu"]).any()
     tune = TuneConfig(n_trials=2, max_epochs=1, space=SPACE, **NO_PRUNING)
-    store, study, _ = open_all(study_dir, tune, objective)
-    run_trials(study, store, objective, tune, None)
+    _, study, _ = open_all(study_dir, tune, objective)
+    run_trials(study, objective, tune, None)
     assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 2
     assert all(math.isfinite(t.value) for t in study.trials)
 
@@ -308,7 +309,7 @@ def test_a_killed_study_resumes_keeps_completed_trials_and_retries_the_running_o
     objective, _ = make_objective(make_samples(), max_epochs=20)
     tune = TuneConfig(n_trials=3, max_epochs=20, space=SPACE, **NO_PRUNING)
     worker = start_worker(study_dir, n_trials=3, max_epochs=20, wait=True)
-    store, study, track = open_all(study_dir, tune, objective)
+    _, study, track = open_all(study_dir, tune, objective)
     deadline = time.monotonic() + 90
     while True:  # kill the worker in the middle of its second trial
         assert worker.poll() is None and time.monotonic() < deadline, worker.stdout.read() if worker.poll() else ""
@@ -323,9 +324,9 @@ def test_a_killed_study_resumes_keeps_completed_trials_and_retries_the_running_o
     killed = running[0].number
     assert before[killed].state == TrialState.RUNNING and before[0].state == TrialState.COMPLETE
 
-    run_trials(study, store, objective, tune, track)
+    run_trials(study, objective, tune, track)  # retries the killed trial once its heartbeat is 2 s old
     trials = study.get_trials()
-    assert finished(study) == 3 and len(trials) == 4
+    assert counted(study) == 3 and len(trials) == 4
     assert trials[killed].state == TrialState.FAIL
     retry = [t for t in trials if t.system_attrs.get("failed_trial") == killed]
     assert len(retry) == 1 and retry[0].state == TrialState.COMPLETE and retry[0].params == before[killed].params
@@ -336,7 +337,6 @@ def test_a_killed_study_resumes_keeps_completed_trials_and_retries_the_running_o
         "pruned": 0,
         "failed": 1,
         "retried": 1,
-        "surplus": 0,
         "running": 0,
         "waiting": 0,
     }
@@ -349,28 +349,57 @@ def test_a_killed_study_resumes_keeps_completed_trials_and_retries_the_running_o
     assert table["note"][killed] == f"its process died; retried as trial {retry[0].number}"
 
 
-def test_two_workers_started_together_run_exactly_n_trials_between_them(study_dir):
+@pytest.fixture(params=["sqlite", "journal", "postgresql"])
+def new_storage(request, study_dir):
+    """Return a study storage that does not exist yet: an SQLite file, a journal file, an empty database."""
+    if request.param == "postgresql":
+        return request.getfixturevalue("postgres_url")
+    return str(study_dir / ("study.log" if request.param == "journal" else "shared.db"))
+
+
+def test_three_workers_started_at_once_on_a_new_storage_survive_one_killed_inside_a_trial(study_dir, new_storage):
+    n_trials, workers = 5, 3
     barrier = str(study_dir / "go")
-    journal = str(study_dir / "study.log")
-    workers = [
-        start_worker(study_dir, n_trials=4, max_epochs=12, wait=False, storage=journal, barrier=barrier)
-        for _ in range(2)
+    procs = [
+        start_worker(study_dir, n_trials=n_trials, max_epochs=12, wait=True, storage=new_storage, barrier=barrier)
+        for _ in range(workers)
     ]
-    deadline = time.monotonic() + 60
-    while len(list(study_dir.glob("go.ready*"))) < 2:
-        assert time.monotonic() < deadline and all(w.poll() is None for w in workers)
+    deadline = time.monotonic() + 120
+    while len(list(study_dir.glob("go.ready*"))) < workers:  # every worker imported, none opened the storage
+        assert time.monotonic() < deadline and all(p.poll() is None for p in procs)
         time.sleep(0.05)
     Path(barrier).touch()
-    for w in workers:
-        out, _ = w.communicate(timeout=120)
-        assert w.returncode == 0, out
-    objective, _ = make_objective(make_samples(), max_epochs=12)
-    tune = TuneConfig(n_trials=4, max_epochs=12, space=SPACE, **NO_PRUNING)
-    _, study, _ = open_all(study_dir, tune, objective, storage=journal)
+    store = open_storage(new_storage, study_dir / "study.db", 1)
+    while True:  # kill a worker in the middle of a trial (its second epoch or later)
+        assert time.monotonic() < deadline, [p.communicate()[0][-2000:] for p in procs if p.poll() is not None]
+        names = optuna.get_all_study_names(store.optuna)
+        trials = optuna.load_study(study_name=names[0], storage=store.optuna).get_trials() if names else []
+        running = [t for t in trials if t.state == TrialState.RUNNING and len(t.intermediate_values) >= 2]
+        if running:
+            break
+        time.sleep(0.05)
+    killed = running[0]
+    victim = next(p for p in procs if killed.user_attrs["process"].endswith(f":{p.pid}"))
+    os.kill(victim.pid, signal.SIGKILL)
+    victim.wait()
+    study = optuna.load_study(study_name=names[0], storage=store.optuna)
+    before = {t.number: t for t in study.get_trials() if t.state.is_finished()}
+    for p in procs:
+        if p is not victim:
+            out, _ = p.communicate(timeout=240)
+            assert p.returncode == 0, out[-3000:]
+
     trials = study.get_trials()
-    assert [t.state for t in trials] == [TrialState.COMPLETE] * 4
-    assert len({t.user_attrs["worker"] for t in trials}) == 2, "both workers ran trials"
-    assert sorted(children(study_dir)) == [0, 1, 2, 3]  # one MLflow run per trial: none ran twice
+    states = [t.state for t in trials]
+    print(f"\n{new_storage.split('/')[-1]}: {trial_counts(study)}, states {[(t.number, t.state.name) for t in trials]}")
+    assert n_trials <= counted(study) <= n_trials + workers - 1
+    assert states.count(TrialState.FAIL) == 1 and trials[killed.number].state == TrialState.FAIL
+    assert not {TrialState.RUNNING, TrialState.WAITING} & set(states)
+    retry = [t for t in trials if t.system_attrs.get("failed_trial") == killed.number]
+    assert len(retry) == 1 and retry[0].state in COUNTED and retry[0].params == killed.params
+    assert all(trials[n].state == t.state and trials[n].value == t.value for n, t in before.items())
+    assert len({t.user_attrs["process"] for t in trials}) == workers, "every worker ran trials"
+    assert sorted(children(study_dir)) == [t.number for t in trials]  # one MLflow run per trial: none ran twice
 
 
 # --- the stage -------------------------------------------------------------------------------------

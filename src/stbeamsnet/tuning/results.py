@@ -25,22 +25,19 @@ from stbeamsnet.tuning.runs import StudyTracking, state_tag
 from stbeamsnet.tuning.settings import Objective, TuneConfig, TuningPaths
 from stbeamsnet.tuning.space import KEYS, SpaceConfig, view_distributions
 from stbeamsnet.tuning.storage import Storage
-from stbeamsnet.tuning.trials import PARAMS, RUN, SURPLUS, retried
+from stbeamsnet.tuning.trials import PARAMS, RUN, retried
 
 
 def trial_counts(study: optuna.Study) -> dict[str, int]:
-    """Return how many trials ran, completed, were pruned, failed, were retried or were surplus."""
+    """Return how many trials ran, completed, were pruned, failed or were retried."""
     trials = study.get_trials(deepcopy=False)
-    surplus = sum(bool(t.user_attrs.get(SURPLUS)) for t in trials)
     count = {s: sum(t.state == s for t in trials) for s in (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)}
-    failed = count[TrialState.FAIL] - surplus
     return {
-        "run": count[TrialState.COMPLETE] + count[TrialState.PRUNED] + failed,
+        "run": sum(count.values()),
         "complete": count[TrialState.COMPLETE],
         "pruned": count[TrialState.PRUNED],
-        "failed": failed,
+        "failed": count[TrialState.FAIL],
         "retried": len(retried(trials)),
-        "surplus": surplus,
         "running": sum(t.state == TrialState.RUNNING for t in trials),
         "waiting": sum(t.state == TrialState.WAITING for t in trials),
     }
@@ -53,13 +50,11 @@ def trials_table(study: optuna.Study) -> pd.DataFrame:
     rows = []
     for t in trials:
         note = ""
-        if t.user_attrs.get(SURPLUS):
-            note = "not run: n_trials were already claimed"
-        elif t.number in retried_as:
+        if t.number in retried_as:
             note = f"its process died; retried as trial {retried_as[t.number]}"
         elif "failed_trial" in t.system_attrs:
             note = f"retry of trial {t.system_attrs['failed_trial']}"
-        params = t.user_attrs.get(PARAMS, {}) if not t.user_attrs.get(SURPLUS) else {}
+        params = t.user_attrs.get(PARAMS, {})
         duration = t.duration.total_seconds() if t.duration is not None else None
         rows.append(
             {
@@ -209,7 +204,7 @@ def sync_tracking(study: optuna.Study, track: StudyTracking) -> None:
     """Close the MLflow runs of trials that ended without their process (killed, then failed here)."""
     for t in study.get_trials(deepcopy=False):
         run_id = t.user_attrs.get(RUN)
-        if not run_id or not t.state.is_finished() or t.user_attrs.get(SURPLUS):
+        if not run_id or not t.state.is_finished():
             continue
         run = track.client.get_run(run_id)
         if run.info.status == "RUNNING":

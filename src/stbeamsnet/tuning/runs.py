@@ -1,18 +1,22 @@
-"""The study's MLflow runs: one parent per study (found again by its name), a child per trial."""
+"""The study's MLflow runs: one parent per study, a child per trial.
+
+The parent run's id is kept in the study (a user attr), so every process on the study, on any machine,
+logs under the same parent. The process that created the study creates the parent; the others wait for
+its id (MLflow has no way to create a run only if none exists).
+"""
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import optuna
 from optuna.trial import TrialState
 
 from stbeamsnet import tracking
-from stbeamsnet.tuning.storage import claim_lock
 
 STUDY_TAG = "stbeamsnet.study"
+PARENT = "mlflow_parent"  # the study's user attr: its MLflow parent run
 
 
 @dataclass(frozen=True)
@@ -22,25 +26,25 @@ class StudyTracking:
     parent_id: str
 
 
-def open_tracking(uri: str | None, experiment: str, study: optuna.Study, params: dict, lock: Path) -> StudyTracking:
-    """Return the study's MLflow parent run (one per study, found again by its name) and a client."""
-    with claim_lock(lock):  # the first process to open an MLflow store creates its tables
-        client = tracking.client(uri)
-        exp_id = tracking.experiment_id(client, experiment)
-        found = client.search_runs(
-            [exp_id],
-            filter_string=f"tags.`{STUDY_TAG}` = '{study.study_name}'",
-            order_by=["attributes.start_time ASC"],
-            max_results=1,
-        )
-        if found:
-            parent = found[0].info.run_id
-            client.update_run(parent, status="RUNNING")
-        else:
-            parent = client.create_run(
-                exp_id, run_name=f"tune {study.study_name}", tags={tracking.ROLE: "study", STUDY_TAG: study.study_name}
-            ).info.run_id
-            tracking.log_params(client, parent, params)
+def open_tracking(
+    uri: str | None, experiment: str, study: optuna.Study, params: dict, created: bool, wait_s: float = 60.0
+) -> StudyTracking:
+    """Return the study's MLflow parent run and a client; the parent is created by the study's creator."""
+    client = tracking.client(uri)
+    exp_id = tracking.experiment_id(client, experiment)
+    parent = study.user_attrs.get(PARENT)
+    deadline = time.monotonic() + (0 if created or study.trials else wait_s)
+    while parent is None and time.monotonic() < deadline:  # the creator is making it right now
+        time.sleep(0.2)
+        parent = study.user_attrs.get(PARENT)
+    if parent is None:  # this process created the study (or its creator died before making the parent)
+        parent = client.create_run(
+            exp_id, run_name=f"tune {study.study_name}", tags={tracking.ROLE: "study", STUDY_TAG: study.study_name}
+        ).info.run_id
+        tracking.log_params(client, parent, params)
+        study.set_user_attr(PARENT, parent)
+    else:
+        client.update_run(parent, status="RUNNING")
     return StudyTracking(client, exp_id, parent)
 
 

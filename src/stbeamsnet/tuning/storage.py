@@ -1,34 +1,43 @@
-"""The study's Optuna storage (SQLite file, journal file or an RDB URL) and its name.
+"""The study's Optuna storage (SQLite file, journal file or an RDB URL such as PostgreSQL) and its name.
 
 The study is named after everything that decides a trial's result (fold, space, data, settings), so a
-rerun continues it and a change starts a new one.
+rerun continues it and a change starts a new one. Optuna lacks two things added here: a heartbeat for
+the journal file (its heartbeat, which fails the trials of dead processes, is for RDB storages only),
+and a retry when processes create a new RDB storage's schema at the same moment (each of them creates
+the tables and inserts the alembic version, and all but one fail on a UNIQUE constraint).
 """
 
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import json
+import random
 import re
+import time
 import warnings
 from dataclasses import asdict, dataclass
+from datetime import datetime
 from pathlib import Path
 
 import optuna
+from optuna.storages import JournalStorage, RetryHeartbeatStaleTrialCallback
+from optuna.storages._heartbeat import BaseHeartbeat  # not exported by optuna.storages
+from optuna.trial import TrialState
 
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
 from stbeamsnet.model.training import OPTIMIZER
 from stbeamsnet.tuning.settings import Objective, TuneConfig
 
+BEAT = "stbeamsnet:heartbeat"  # a journal trial's system attr: the time of its last heartbeat [s]
+
 
 @contextlib.contextmanager
 def quiet():
-    """Silence Optuna's notes on the experimental heartbeat API and on asking without Study.optimize."""
+    """Silence Optuna's notes on its experimental heartbeat API."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used")
         yield
 
 
@@ -40,13 +49,67 @@ def redact(url: str) -> str:
 class Storage:
     optuna: object  # the Optuna storage
     url: str  # what tune.storage resolved to, password hidden
-    lock: Path  # the file that serialises claims of the processes on this machine
+
+
+class HeartbeatJournal(JournalStorage, BaseHeartbeat):
+    """A journal storage with Optuna's heartbeat: each trial's last beat is a system attr."""
+
+    def __init__(self, backend, heartbeat_s: int):
+        super().__init__(backend)
+        self.heartbeat_s = heartbeat_s
+        with quiet():
+            self.retry = RetryHeartbeatStaleTrialCallback()
+
+    def record_heartbeat(self, trial_id: int) -> None:
+        self.set_trial_system_attr(trial_id, BEAT, time.time())
+
+    def _get_stale_trial_ids(self, study_id: int) -> list[int]:
+        now = time.time()
+        stale = []
+        for t in self.get_all_trials(study_id, deepcopy=False, states=(TrialState.RUNNING,)):
+            # A retry inherits the beats of the trial it replaces: it is alive from its own start on.
+            last = max(t.system_attrs.get(BEAT, 0.0), (t.datetime_start or datetime.now()).timestamp())
+            if now - last > 2 * self.heartbeat_s:
+                stale.append(t._trial_id)
+        return stale
+
+    def get_heartbeat_interval(self) -> int:
+        return self.heartbeat_s
+
+    def get_heartbeat_stale_trial_callback(self):
+        return self.retry
+
+
+def _schema_race(err: Exception) -> bool:
+    """Return True for the errors of two processes creating the same tables at once."""
+    import sqlalchemy.exc
+
+    text = str(err)
+    return isinstance(err, sqlalchemy.exc.IntegrityError) or "already exists" in text
+
+
+def _rdb(url: str, heartbeat_s: int, attempts: int = 5):
+    from optuna.storages import RDBStorage
+
+    timeout = {"timeout": 60} if url.startswith("sqlite") else {"connect_timeout": 5}
+    for attempt in range(attempts):
+        try:
+            return RDBStorage(
+                url,
+                engine_kwargs={"connect_args": timeout},
+                heartbeat_interval=heartbeat_s,
+                grace_period=2 * heartbeat_s,
+                heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(),
+            )
+        except Exception as err:
+            if not _schema_race(err) or attempt == attempts - 1:
+                raise
+            time.sleep(random.uniform(0.05, 0.5))  # the other process finishes the schema meanwhile
 
 
 def open_storage(value: str | None, default: Path, heartbeat_s: int) -> Storage:
     """Return the storage of tune.storage: null the default SQLite file, a *.log path a journal file,
     another path an SQLite file, anything with :// an Optuna RDB URL; raise ConfigError if unreachable."""
-    from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
     from optuna.storages.journal import JournalFileBackend
 
     if value is not None and not value.strip():
@@ -59,29 +122,21 @@ def open_storage(value: str | None, default: Path, heartbeat_s: int) -> Storage:
         path = Path(url[len("sqlite:///") :])
     if path is not None and not path.parent.is_dir():
         raise ConfigError(f"tune.storage: folder {path.parent} does not exist")
-    lock = Path(f"{path}.claim") if path is not None else default.parent / "study.claim"
     try:
         with quiet():
             if path is not None and path.suffix == ".log":
-                return Storage(JournalStorage(JournalFileBackend(str(path))), f"journal file {path}", lock)
-            timeout = {"timeout": 60} if url.startswith("sqlite") else {"connect_timeout": 5}
-            storage = RDBStorage(
-                url,
-                engine_kwargs={"connect_args": timeout},
-                heartbeat_interval=heartbeat_s,
-                grace_period=2 * heartbeat_s,
-                heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(),
-            )
+                return Storage(HeartbeatJournal(JournalFileBackend(str(path)), heartbeat_s), f"journal file {path}")
+            storage = _rdb(url, heartbeat_s)
     except Exception as err:  # noqa: BLE001 - a missing driver, a refused connection, a bad URL: all unreachable
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise ConfigError(f"tune.storage: cannot open {redact(url)} ({reason})") from None
-    return Storage(storage, redact(url), lock)
+    return Storage(storage, redact(url))
 
 
 def ensure_default_study_file(path: Path) -> None:
     """Create an empty Optuna SQLite file at `path` when missing (the DVC out exists for any storage)."""
     if not Path(path).exists():
-        optuna.storages.RDBStorage(f"sqlite:///{Path(path).resolve()}")
+        _rdb(f"sqlite:///{Path(path).resolve()}", heartbeat_s=1)
 
 
 def study_name(tune: TuneConfig, objective: Objective) -> str:
@@ -103,23 +158,13 @@ def study_name(tune: TuneConfig, objective: Objective) -> str:
     return f"{tune.study_name}-{tune.fold}-{key}"
 
 
-@contextlib.contextmanager
-def claim_lock(path: Path):
-    """Hold an exclusive lock on `path` for the block (released by the kernel if the process dies)."""
-    with open(path, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
-
-
-def open_study(storage: Storage, name: str, tune: TuneConfig) -> optuna.Study:
-    """Return the study `name` in the storage, created on first use."""
+def open_study(storage: Storage, name: str, tune: TuneConfig) -> tuple[optuna.Study, bool]:
+    """Return the study `name` in the storage, created on first use, and whether this call created it."""
     pruner = optuna.pruners.MedianPruner(
         n_startup_trials=tune.prune_startup_trials, n_warmup_steps=tune.prune_warmup_epochs
     )
-    with claim_lock(storage.lock):
-        return optuna.create_study(
-            storage=storage.optuna, study_name=name, direction="minimize", pruner=pruner, load_if_exists=True
-        )
+    try:  # the storage creates a study once: of processes that try together, one gets it
+        study = optuna.create_study(storage=storage.optuna, study_name=name, direction="minimize", pruner=pruner)
+        return study, True
+    except optuna.exceptions.DuplicatedStudyError:
+        return optuna.load_study(storage=storage.optuna, study_name=name, pruner=pruner), False
