@@ -6,10 +6,15 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 HOST ?= 127.0.0.1
 PORT ?= 5000
+# `make server`: the team's MLflow tracking server. BACKEND may be a PostgreSQL URL
+# (postgresql+psycopg://user:password@host/db); artifacts are served from SERVER_DIR/artifacts.
+SERVER_DIR ?= $(CURDIR)/mlserver
+BACKEND ?= sqlite:///$(SERVER_DIR)/mlflow.db
+SERVER_OPTS ?=  # more `mlflow server` options, e.g. --allowed-hosts for HOST=0.0.0.0
 # DVC stages call `python` and `dvc`: the environment's, whether or not it is activated.
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup repro test lint ui bench clean-env
+.PHONY: setup repro test lint ui server bench clean-env
 
 setup: $(STAMP)
 
@@ -35,6 +40,12 @@ lint: setup
 ui: setup
 	$(BIN)/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlflow.db \
 		--default-artifact-root $(CURDIR)/mlartifacts --host $(HOST) --port $(PORT)
+
+# Clients log to it with mlflow.tracking_uri=http://$(HOST):$(PORT); HOST=0.0.0.0 serves other machines.
+server: setup
+	mkdir -p $(SERVER_DIR)/artifacts
+	$(BIN)/mlflow server --backend-store-uri $(BACKEND) --artifacts-destination $(SERVER_DIR)/artifacts \
+		--host $(HOST) --port $(PORT) --workers 1 $(SERVER_OPTS)
 
 bench: setup
 	$(BIN)/python benchmarks/speed.py

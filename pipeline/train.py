@@ -1,4 +1,5 @@
-"""DVC stage `train` (one per fold) and Hydra sweeps: `python -m pipeline.train -m model.D=32,64`.
+"""DVC stage `train` (one per fold) and Hydra sweeps: `python -m pipeline.train -m model.D=32,64`
+(`hydra/launcher=joblib` runs the sweep's jobs in parallel processes).
 
 Run by DVC, the fold's outs go to their fixed paths. In a Hydra multirun they go to the job's own
 folder under outputs/multirun/, so a sweep never touches the DVC outs. Besides the predictions, each
@@ -12,7 +13,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 
 from stbeamsnet import tracking
-from stbeamsnet.config import plain, simulated_missions, to_dataclass
+from stbeamsnet.config import job_threads, plain, simulated_missions, to_dataclass
 from stbeamsnet.data.samples import load
 from stbeamsnet.data.split import read_folds, read_stats
 from stbeamsnet.errors import ConfigError, one_line_errors
@@ -26,6 +27,10 @@ from stbeamsnet.model.training import TrainConfig
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
+    hydra_cfg = HydraConfig.get()
+    sweep = hydra_cfg.mode == RunMode.MULTIRUN
+    if sweep:  # jobs side by side (hydra/launcher=joblib) share the cores; logged as the job ran
+        cfg.train.threads = job_threads(cfg.train.threads, hydra_cfg.launcher.get("n_jobs"))
     model = to_dataclass(ModelConfig, cfg.model, "model")
     train = to_dataclass(TrainConfig, cfg.train, "train")
     horizon = to_dataclass(HorizonConfig, cfg.horizon, "horizon")
@@ -37,8 +42,6 @@ def main(cfg) -> None:
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
     folds = read_folds(Path(cfg.paths.split))
     names = list(folds) if train.fold == "all" else [train.fold]
-    hydra_cfg = HydraConfig.get()
-    sweep = hydra_cfg.mode == RunMode.MULTIRUN
     root = Path(hydra_cfg.runtime.output_dir) if sweep else Path(".")
     overrides = " ".join(hydra_cfg.overrides.task)
     track = Tracking(

@@ -1,15 +1,13 @@
 """Shared test set-up: tests/ is on sys.path, so test modules import the helpers in tables.py.
 
 `postgres` starts a throw-away PostgreSQL cluster on 127.0.0.1 for the tests that need a real
-server (Optuna workers on many machines, an MLflow backend store); `postgres_url` gives each test an
-empty database of its own on it.
+server (Optuna workers on many machines, an MLflow backend store); `postgres_url` gives a test an
+empty database of its own on it, `postgres_db` as many as it asks for.
 """
 
-import contextlib
 import glob
 import os
 import shutil
-import socket
 import subprocess
 import tempfile
 import time
@@ -18,14 +16,9 @@ from pathlib import Path
 
 import pytest
 
+from tiny_project import free_port
+
 INSTALL = "apt-get install -y postgresql (Debian; .ci/run does it)"
-
-
-def free_port() -> int:
-    """Return a TCP port on 127.0.0.1 that nothing listens on now."""
-    with contextlib.closing(socket.socket()) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _server_bin() -> Path | None:
@@ -73,18 +66,27 @@ def postgres():
 
 
 @pytest.fixture
-def postgres_url(postgres):
-    """Return the URL of a new, empty database on the throw-away cluster."""
+def postgres_db(postgres):
+    """Return a function that creates a new, empty database on the throw-away cluster and returns its URL."""
     import psycopg
 
-    name = f"t{uuid.uuid4().hex[:12]}"
-    deadline = time.monotonic() + 30
-    while True:
-        try:
-            with psycopg.connect(postgres.replace("+psycopg", "") + "/postgres", autocommit=True) as db:
-                db.execute(f"create database {name}")
-            return f"{postgres}/{name}"
-        except psycopg.OperationalError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
+    def create() -> str:
+        name = f"t{uuid.uuid4().hex[:12]}"
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                with psycopg.connect(postgres.replace("+psycopg", "") + "/postgres", autocommit=True) as db:
+                    db.execute(f"create database {name}")
+                return f"{postgres}/{name}"
+            except psycopg.OperationalError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+
+    return create
+
+
+@pytest.fixture
+def postgres_url(postgres_db):
+    """Return the URL of a new, empty database on the throw-away cluster."""
+    return postgres_db()

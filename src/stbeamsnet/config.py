@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 import typing
 from pathlib import Path
@@ -62,6 +63,19 @@ def load_params(path: Path | None = None) -> dict:
 def simulated_missions(raw_dir, simulated) -> bool:
     """Return True when data.raw_dir is the simulator's folder (paths.simulated), where GT attitude is exact."""
     return raw_dir is not None and simulated is not None and Path(raw_dir).resolve() == Path(simulated).resolve()
+
+
+def job_threads(threads: int, parallel_jobs: int | None, cpus: int | None = None) -> int:
+    """Return the torch threads of one job when `parallel_jobs` run at once on this machine's cores.
+
+    A Hydra launcher that runs jobs side by side (joblib: n_jobs, -1 for one per core) would otherwise
+    give each job train.threads of its own and oversubscribe the cores; a job never gets more than asked.
+    """
+    cpus = cpus or os.cpu_count() or 1
+    if not parallel_jobs:
+        return threads
+    jobs = cpus if parallel_jobs < 0 else parallel_jobs
+    return max(1, min(threads, cpus // jobs))
 
 
 def _check_type(value, hint, key: str):

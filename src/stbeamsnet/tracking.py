@@ -13,6 +13,8 @@ import contextlib
 import fcntl
 import hashlib
 import json
+import os
+import socket
 import subprocess
 import time
 from pathlib import Path
@@ -22,6 +24,7 @@ from stbeamsnet.errors import ConfigError
 
 PARENT_KEY = "stbeamsnet.parent_key"
 ROLE = "stbeamsnet.role"
+PROCESS = "stbeamsnet.process"  # host:pid of the process that ran a child run
 
 
 def tracking_uri(uri: str | None = None) -> str:
@@ -98,8 +101,8 @@ def client(uri: str | None = None):
     from mlflow.tracking import MlflowClient
 
     uri = tracking_uri(uri)
-    mlflow_client = MlflowClient(tracking_uri=uri)
     with _first_use_lock(uri):
+        mlflow_client = MlflowClient(tracking_uri=uri)
         mlflow_client.search_experiments(max_results=1)
     return mlflow_client
 
@@ -163,8 +166,9 @@ def pipeline_parent(uri: str | None, experiment: str, params: dict, name: str):
 
 def child_run(mlflow_client, exp_id: str, parent_id: str, name: str, params: dict, tags: dict | None = None) -> str:
     """Return the id of a new run nested in `parent_id` with `params` logged."""
+    process = f"{socket.gethostname()}:{os.getpid()}"
     run = mlflow_client.create_run(
-        exp_id, run_name=name, tags={"mlflow.parentRunId": parent_id, ROLE: "child", **(tags or {})}
+        exp_id, run_name=name, tags={"mlflow.parentRunId": parent_id, ROLE: "child", PROCESS: process, **(tags or {})}
     )
     log_params(mlflow_client, run.info.run_id, params)
     return run.info.run_id

@@ -115,15 +115,15 @@ def run_fold(
             tracking.log_curves(mlflow_client, run_id, curves, prefix="horizon.")
         figure = outputs.predictions.with_suffix(".png")
         forecast_figure(table, fold.name, figure)
-        for path in (
-            outputs.predictions,
-            figure,
-            outputs.model_dir / "best.ckpt",
-            outputs.model_dir / "model.ts",
-            outputs.horizon,
+        for path, folder in (
+            (outputs.predictions, None),
+            (figure, None),
+            (outputs.model_dir / "best.ckpt", None),
+            (outputs.model_dir / "model.ts", None),
+            (outputs.horizon, "horizon"),  # named <fold>.csv like the predictions: a folder of its own
         ):
             if path is not None and path.exists():
-                mlflow_client.log_artifact(run_id, str(path))
+                mlflow_client.log_artifact(run_id, str(path), folder)
         figure.unlink(missing_ok=True)
         mlflow_client.set_terminated(run_id)
     return metrics
