@@ -91,14 +91,14 @@ mlflow:
 
 tune:                     # docs/tuning.md
   fold: Trajectory1       # tune inside this fold's training missions (fit + validation); its test mission scores once
-  n_trials: 6             # finished trials the study holds in total; raising it continues the study
+  n_trials: 6             # complete or pruned trials the study holds in total; raising it continues the study
   max_epochs: 8           # per trial (patience and batch size from train.*)
-  storage: null           # null: ${paths.tuning}/study.db; a *.log path: journal file; or an Optuna URL (postgresql://...)
+  storage: null           # null: ${paths.tuning}/study.db; a *.log path: journal file; or an Optuna URL (postgresql+psycopg://...)
   study_name: st-beamsnet # prefix; the rest is fold + hash of what decides a trial (space, data, settings)
   tpe_startup_trials: 10  # random trials before TPE models the results
   prune_startup_trials: 2 # trials finished before any is pruned (median rule)
   prune_warmup_epochs: 2  # epochs every trial gets before it may be pruned
-  heartbeat_s: 10         # SQL storages: a trial silent for 2x this long (its machine died) is retried
+  heartbeat_s: 10         # a trial silent for 2x this long (its process or machine died) is failed and retried
   worker: false           # true: an extra process that only runs trials of the study
   space:                  # [low, high] ranges for alpha, beta, b, k, lr (log); choices for D, h, ffe; null: keep model.*
     alpha: [1, 3]         # capped to the patches of the DVL branch (n_past vectors)

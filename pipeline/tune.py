@@ -1,7 +1,7 @@
 """DVC stage `tune`: an Optuna study inside one fold's training missions, then its best model scored once.
 
 `python -m pipeline.tune` runs (or continues) the study of `tune.*` until it holds tune.n_trials
-finished trials, trains the best configuration with train.* settings and scores it on the fold's test
+complete or pruned trials, trains the best configuration with train.* settings and scores it on the fold's test
 mission beside the configured model and MA (from the train stage). `tune.worker=true` starts an extra
 process that only runs trials of the same study (see docs/tuning.md).
 """

@@ -1,5 +1,10 @@
-"""Hydra launchers: a sweep's jobs in parallel processes (joblib), each with its folder, runs and thread budget."""
+"""Hydra launchers: a sweep's jobs in parallel processes (joblib), each with its folder, runs and thread budget;
+DVC's experiment queue running two experiments at a time."""
 
+import json
+import time
+
+import pytest
 from mlflow.tracking import MlflowClient
 
 from stbeamsnet import tracking
@@ -37,3 +42,23 @@ def test_a_joblib_sweep_runs_its_two_jobs_side_by_side_in_processes_of_their_own
     assert len(parents) == 2  # a parent run per job, one child (the fold) in each
     assert len({r.data.tags[tracking.PROCESS] for r in runs}) == 2, "the jobs ran in different processes"
     assert all(r.data.params["train.threads"] == "1" for r in runs)  # 2 cores / 2 jobs
+
+
+@pytest.mark.slow
+def test_queued_dvc_experiments_run_two_at_a_time(tmp_path):
+    # Runs the whole tiny pipeline twice (two experiments side by side), in a fresh git + DVC project.
+    from test_pipeline import dvc, make_project
+
+    project = make_project(tmp_path / "project", ["profile=tiny"])
+    uri = f"mlflow.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}"  # the queued copies' own go with them
+    for b in (1, 2):
+        dvc(project, "exp", "run", "--queue", "-n", f"b{b}", "-S", f"model.b={b}", "-S", "train.threads=1", "-S", uri)
+    dvc(project, "queue", "start", "-j", "2")
+    deadline = time.monotonic() + 1200
+    while "Running" in (status := dvc(project, "queue", "status")) or "Queued" in status:
+        assert time.monotonic() < deadline, status
+        time.sleep(5)
+    assert status.count("Success") == 2, status
+    shown = json.loads(dvc(project, "exp", "show", "--json"))
+    names = [e["name"] for commit in shown for e in (commit.get("experiments") or []) if e.get("name")]
+    assert sorted(names) == ["b1", "b2"], names

@@ -15,14 +15,14 @@ from stbeamsnet.tuning.space import SpaceConfig
 @dataclass(frozen=True)
 class TuneConfig:
     fold: str = "Trajectory1"  # tune inside this fold's training missions
-    n_trials: int = 6  # finished trials the study holds in total (complete, pruned, failed)
+    n_trials: int = 6  # complete or pruned trials the study holds in total
     max_epochs: int = 8  # per trial; patience and batch size come from train.*
     storage: str | None = None  # null: <paths.tuning>/study.db; a *.log path: journal file; a URL
     study_name: str = "st-beamsnet"  # prefix; the rest of the name is the hash of what decides results
     tpe_startup_trials: int = 10  # random trials before TPE models the results
     prune_startup_trials: int = 2  # trials finished before any is pruned
     prune_warmup_epochs: int = 2  # epochs every trial gets before it may be pruned
-    heartbeat_s: int = 10  # SQL storages: a trial silent for 2x this long is failed and retried
+    heartbeat_s: int = 10  # a trial silent for 2x this long is failed and retried
     worker: bool = False  # true: only run trials (an extra process on the study), write no outputs
     space: SpaceConfig = field(default_factory=SpaceConfig)
 

@@ -1,12 +1,13 @@
 """Running the study's trials, from one process or many, on one machine or several.
 
 Optuna does the bookkeeping. `Study.optimize` asks the storage for each trial, a queued retry first;
-the storage's heartbeat fails a trial whose process died, and `RetryHeartbeatStaleTrialCallback` queues
-it again with its parameters; `MaxTrialsCallback` stops every process once the study holds
-tune.n_trials complete or pruned trials. Two things here are the project's own, because Optuna lacks
-them: a sampler seeded per trial number (Optuna seeds one per process, so a draw would depend on which
-process asked for it), and the main process's wait for the trials that other processes are still
-running, so that it writes the stage's outputs only once the study is whole.
+the storage's heartbeat fails a trial whose process died, and `RetryHeartbeatStaleTrialCallback`
+queues it again with its parameters; `MaxTrialsCallback` stops every process once tune.n_trials
+places are taken (by complete, pruned, running or queued trials; a failed one gives its place to its
+retry). Two things here are the project's own, because Optuna lacks them: a sampler seeded per trial
+number (Optuna seeds one per process, so a draw would depend on which process asked for it), and the
+main process's wait for the trials that other processes are still running, so that it writes the
+stage's outputs only once the study is whole.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ from stbeamsnet.tuning.space import KEYS, check_space, suggest
 from stbeamsnet.tuning.storage import quiet
 
 PARAMS, RUN, PROCESS = "params", "mlflow_run", "process"  # trial user attrs; PROCESS is host:pid
-COUNTED = (TrialState.COMPLETE, TrialState.PRUNED)  # the states that fill the study's n_trials places
+COUNTED = (TrialState.COMPLETE, TrialState.PRUNED)  # the trials that tune.n_trials counts
+PLACES = (*COUNTED, TrialState.RUNNING, TrialState.WAITING)  # those that hold one of its places
 
 
 def sampler(seed: int, number: int, tune: TuneConfig) -> optuna.samplers.BaseSampler:
@@ -92,9 +94,10 @@ def trial_objective(objective: Objective, tune: TuneConfig, track: StudyTracking
                 callbacks=[history, PyTorchLightningPruningCallback(trial, monitor="val_loss")],
             )
             finite = [v for v in history.losses.values() if math.isfinite(v)]
-            if finite:
-                state, value = TrialState.COMPLETE, min(finite)
-            return math.nan if value is None else value  # NaN: Optuna records the trial as failed
+            if not finite:  # it diverged: it fills its place, but no configuration is chosen from it
+                raise optuna.TrialPruned("no finite validation loss")
+            state, value = TrialState.COMPLETE, min(finite)
+            return value
         except optuna.TrialPruned:
             state = TrialState.PRUNED
             raise
@@ -131,7 +134,7 @@ def run_trials(
     """Run trials here until the study holds tune.n_trials complete or pruned ones; return how many ran here.
 
     With `wait`, the trials that other processes are running are waited for, and retried here if
-    their heartbeat stops; without it, the process returns when its own optimisation loop ends.
+    their heartbeat stops; without it, the process returns once every place is taken.
     """
     check_settings(tune)
     check_space(tune.space, objective.model, *objective.lengths)
@@ -143,16 +146,15 @@ def run_trials(
         ran += 1
         report(study, trial, tune.n_trials)
 
-    stop = MaxTrialsCallback(tune.n_trials, states=COUNTED)
+    # Running and queued trials hold their places too: a killed trial's place waits for its retry.
+    stop = MaxTrialsCallback(tune.n_trials, states=PLACES)
     while True:
-        left = tune.n_trials - counted(study)
-        if left > 0:  # at most `left` here; the callback stops this process when others filled the study
-            study.optimize(run, n_trials=left, callbacks=[note, stop])
         with quiet():
             fail_stale_trials(study)  # a silent heartbeat: failed, and its retry queued
         queued = len(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
-        if queued:  # a retry takes the place of the trial its dead process never finished
-            study.optimize(run, n_trials=queued, callbacks=[note])
+        left = tune.n_trials - len(study.get_trials(deepcopy=False, states=PLACES))
+        if left + queued > 0:  # the queued retries first; the callback stops here when the places are taken
+            study.optimize(run, n_trials=left + queued, callbacks=[note, stop])
             continue
         if not wait or not study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             return ran
