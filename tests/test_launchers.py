@@ -51,8 +51,10 @@ def test_queued_dvc_experiments_run_two_at_a_time(tmp_path):
 
     project = make_project(tmp_path / "project", ["profile=tiny"])
     uri = f"mlflow.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}"  # the queued copies' own go with them
+    # -S composes params.yaml anew from conf/: without profile=tiny an experiment is the default profile.
     for b in (1, 2):
-        dvc(project, "exp", "run", "--queue", "-n", f"b{b}", "-S", f"model.b={b}", "-S", "train.threads=1", "-S", uri)
+        settings = ["-S", "profile=tiny", "-S", f"model.b={b}", "-S", "train.threads=1", "-S", uri]
+        dvc(project, "exp", "run", "--queue", "-n", f"b{b}", *settings)
     dvc(project, "queue", "start", "-j", "2")
     deadline = time.monotonic() + 1200
     while "Running" in (status := dvc(project, "queue", "status")) or "Queued" in status:
