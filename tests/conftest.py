@@ -2,7 +2,9 @@
 
 `postgres` starts a throw-away PostgreSQL cluster on 127.0.0.1 for the tests that need a real
 server (Optuna workers on many machines, an MLflow backend store); `postgres_url` gives a test an
-empty database of its own on it, `postgres_db` as many as it asks for.
+empty database of its own on it, `postgres_db` as many as it asks for. The server is Debian's
+PostgreSQL package (`dpkg -L postgresql-15`), not a pip package that ships one: it is the build a team
+runs, it was already on these machines, and .ci/run installs it with apt-get where it is missing.
 """
 
 import glob
