@@ -1,5 +1,6 @@
 """DVC stages `train` (one per fold x seed) and `train_paper` (the paper's setup), and Hydra sweeps:
-`python -m pipeline.train -m model.D=32,64`.
+`python -m pipeline.train -m model.D=32,64`
+(`hydra/launcher=joblib` runs the sweep's jobs in parallel processes).
 
 Run by DVC, an entry's outs go to their fixed paths. In a Hydra multirun they go to the job's own folder
 under outputs/multirun/, so a sweep never touches the DVC outs, and the job evaluates its own folds.
@@ -15,7 +16,7 @@ from hydra.types import RunMode
 from omegaconf import OmegaConf
 
 from stbeamsnet import tracking
-from stbeamsnet.config import plain, simulated_missions, to_dataclass
+from stbeamsnet.config import job_threads, plain, simulated_missions, to_dataclass
 from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import load
 from stbeamsnet.data.split import read_folds, read_stats
@@ -31,6 +32,10 @@ from stbeamsnet.names import MODEL, PAPER
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
+    hydra_cfg = HydraConfig.get()
+    sweep = hydra_cfg.mode == RunMode.MULTIRUN
+    if sweep:  # jobs side by side (hydra/launcher=joblib) share the cores; logged as the job ran
+        cfg.train.threads = job_threads(cfg.train.threads, hydra_cfg.launcher.get("n_jobs"))
     train = to_dataclass(TrainConfig, cfg.train, "train")
     check_train(train)
     paper = train.setup == "paper"
@@ -52,8 +57,6 @@ def main(cfg) -> None:
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
     folds = read_folds(Path(cfg.paths.split))
     names = list(folds) if train.fold == "all" else [train.fold]
-    hydra_cfg = HydraConfig.get()
-    sweep = hydra_cfg.mode == RunMode.MULTIRUN
     root = Path(hydra_cfg.runtime.output_dir) if sweep else Path(".")
     overrides = " ".join(hydra_cfg.overrides.task)
     track = Tracking(

@@ -229,4 +229,4 @@ def test_validation_under_several_noise_draws_keeps_the_datasets_draw_first(monk
     assert len(seen["val"]["target"]) == 3 * n
     np.testing.assert_array_equal(seen["val"]["dvl_past"][:n], VAL["dvl_past"])
     assert not np.allclose(seen["val"]["dvl_past"][n : 2 * n], VAL["dvl_past"])
-    np.testing.assert_array_equal(seen["val"]["target"][2 * n :], VAL["target"])   # the truth stays the truth
+    np.testing.assert_array_equal(seen["val"]["target"][2 * n :], VAL["target"])  # the truth stays the truth

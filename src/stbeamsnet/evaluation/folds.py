@@ -156,16 +156,15 @@ def run_fold(
             tracking.log_curves(mlflow_client, run_id, curves, prefix="horizon.")
         figure = outputs.forecasts.with_suffix(".png")
         forecast_figure(table[table["draw"] == 0].drop(columns="draw"), f"{fold.name} (seed {run.seed})", figure)
-        artifacts = (
-            outputs.forecasts,
-            figure,
-            outputs.model_dir / "best.ckpt",
-            outputs.model_dir / "model.ts",
-            outputs.horizon,
-        )
-        for path in artifacts:
+        for path, folder in (
+            (outputs.forecasts, None),
+            (figure, None),
+            (outputs.model_dir / "best.ckpt", None),
+            (outputs.model_dir / "model.ts", None),
+            (outputs.horizon, "horizon"),  # named like the forecasts: a folder of its own
+        ):
             if path is not None and path.exists():
-                mlflow_client.log_artifact(run_id, str(path))
+                mlflow_client.log_artifact(run_id, str(path), folder)
         figure.unlink(missing_ok=True)
         mlflow_client.set_terminated(run_id)
     return metrics
