@@ -451,7 +451,8 @@ def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(study_dir):
     assert table["value"].notna().all() and np.isfinite(table["value"]).all()
     winner = table[table["state"] == "COMPLETE"].sort_values("value").iloc[0]
     assert best["trial"] == summary["best"]["trial"] == winner["number"]
-    assert best["model"] == {**{k: int(winner[k]) for k in ("alpha", "beta", "D", "h", "ffe", "b", "k")}, "gamma": 1}
+    searched = {k: int(winner[k]) for k in ("alpha", "beta", "D", "h", "ffe", "b", "k")}
+    assert best["model"] == {**searched, "gamma": 1, "dvl_gamma": 1, "integrals": False}  # the rest: tiny's model.*
     assert best["train"]["lr"] == pytest.approx(winner["lr"])
     assert summary["heldout"]["ma"] == configured["ma"]
     assert summary["heldout"]["configured"] == configured["st_beamsnet"]
