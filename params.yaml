@@ -53,7 +53,7 @@ ingest:
   min_gt_rate_radps: 0.005
 dataset:
   n_past: 3
-  imu_intervals: 3
+  imu_intervals: 4
   train_on: all
   noise:
     theta_deg: 20.0
@@ -80,14 +80,14 @@ split:
 model:
   alpha: 2
   beta: 1
-  gamma: 1
-  D: 128
+  gamma: 10
+  D: 64
   h: 8
-  ffe: 256
+  ffe: 128
   b: 2
   k: 3
   dvl_gamma: 1
-  integrals: false
+  integrals: true
 train:
   fold: all
   seeds:
@@ -97,18 +97,18 @@ train:
   setup: configured
   lr: 0.001
   batch_size: 64
-  max_epochs: 12
-  patience: 4
+  max_epochs: 16
+  patience: 16
   threads: 2
   resume: true
   target: residual
   fresh_noise: true
-  imu_intervals: 3
+  imu_intervals: 4
   optimizer: adamw
   weight_decay: 0.01
   schedule: onecycle
   mirror: false
-  val_draws: 1
+  val_draws: 3
 paper_setup:
   seeds:
   - 42

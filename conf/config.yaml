@@ -59,7 +59,7 @@ ingest:                   # every threshold passes the nine real Snapir logs
 
 dataset:
   n_past: 3               # n previous measured DVL vectors fed to every method
-  imu_intervals: 3        # DVL intervals of IMU each sample holds (a model uses the newest train.imu_intervals)
+  imu_intervals: 4        # DVL intervals of IMU each sample holds (a model uses the newest train.imu_intervals)
   train_on: all           # all: every epoch with n measured predecessors; outage: only outage epochs
   noise:                  # unit-under-test DVL error, applied per beam (paper, Sec. Dataset)
     theta_deg: 20.0       # beam tilt of the "x" configuration
@@ -79,17 +79,17 @@ split:
   test_missions: [Trajectory1, Trajectory2, Trajectory3, Trajectory4, Trajectory5, Trajectory6, Trajectory7, Trajectory8, Trajectory9]
   n_val: 1                # validation missions for early stopping, taken from the training missions
 
-model:                    # Table 1, as a start: the paper_setup keeps it
+model:                    # Table 1's block layout, sized for the 20-minute budget (docs/verdict.md); paper_setup keeps Table 1
   alpha: 2
   beta: 1
-  gamma: 1                # patch size of the IMU branch
-  D: 128
+  gamma: 10               # patch size of the IMU branch: 40 tokens per 400 samples instead of 399
+  D: 64
   h: 8
-  ffe: 256
+  ffe: 128
   b: 2
   k: 3
   dvl_gamma: 1            # patch size of the DVL branch (Table 1's gamma serves both)
-  integrals: false        # add each IMU channel's integral to the target epoch (velocity, attitude increments)
+  integrals: true         # add each IMU channel's integral to the target epoch (velocity, attitude increments)
 
 train:
   fold: all               # a test mission, or all (Hydra sweeps); DVC runs one stage per fold x seed
@@ -97,18 +97,18 @@ train:
   setup: configured       # configured: model.* and train.*; paper: paper_setup.* (the train_paper stages)
   lr: 0.001               # peak learning rate
   batch_size: 64
-  max_epochs: 12          # the default run fits its 20-minute budget; profile=paper trains longer
-  patience: 4             # early stopping on the validation loss
+  max_epochs: 16          # the one-cycle schedule's length; profile=paper trains longer
+  patience: 16            # early stopping on the validation loss (16: none; the best validation epoch is kept)
   threads: 2
   resume: true            # continue an interrupted fold from its last checkpoint
   target: residual        # what the network regresses: residual (v - MA of the past) or velocity
   fresh_noise: true       # a fresh DVL noise draw on the fit samples' past vectors every epoch
-  imu_intervals: 3        # DVL intervals of IMU the network sees, the newest ones (the paper: 1)
+  imu_intervals: 4        # DVL intervals of IMU the network sees, the newest ones (the paper: 1): the whole DVL history
   optimizer: adamw        # adam | adamw
   weight_decay: 0.01
   schedule: onecycle      # constant | onecycle | cosine, over max_epochs
   mirror: false           # also train on every fit sample reflected across the vehicle's x-z plane
-  val_draws: 1            # validation under this many noise draws (the dataset's, then fixed fresh ones)
+  val_draws: 3            # validation under this many noise draws (the dataset's, then fixed fresh ones)
 
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
   seeds: [42]

@@ -15,20 +15,21 @@ from stbeamsnet.model.network import (
     n_tokens,
 )
 
-TINY = ModelConfig(D=16, h=2, ffe=32, b=1, k=1)
+TINY = ModelConfig(gamma=1, D=16, h=2, ffe=32, b=1, k=1, integrals=False)
+TABLE1 = ModelConfig(alpha=2, beta=1, gamma=1, D=128, h=8, ffe=256, b=2, k=3, dvl_gamma=1, integrals=False)
 
 
 @pytest.mark.parametrize(
     "cfg,imu_len,dvl_len",
     [
-        (ModelConfig(), 100, 3),  # Table 1
+        (TABLE1, 100, 3),
         (TINY, 100, 3),
         (ModelConfig(D=24, h=3, ffe=8, b=1, k=4), 50, 3),
         (ModelConfig(alpha=3, beta=2, D=32, h=4, ffe=16, b=3, k=2), 100, 3),
         (ModelConfig(gamma=2, dvl_gamma=2, D=16, h=4, ffe=16, k=2), 100, 3),  # DVL: 2 patches, 1 token
         (ModelConfig(gamma=10, D=16, h=4, ffe=16, k=2), 300, 3),  # coarse IMU patches, every DVL vector a token
         (ModelConfig(alpha=1, gamma=3, D=16, h=1, ffe=16, b=1, k=2), 100, 3),  # 100 % 3 != 0
-        (ModelConfig(alpha=1, D=8, h=2, ffe=8, b=1, k=1), 7, 1),  # one DVL vector
+        (ModelConfig(alpha=1, gamma=1, D=8, h=2, ffe=8, b=1, k=1), 7, 1),  # one DVL vector
     ],
 )
 def test_forward_shape(cfg, imu_len, dvl_len):
@@ -83,7 +84,7 @@ def test_table1_parameter_count():
     imu = 6 * 2 * D + D + branch_tail
     dvl = 3 * 2 * D + D + branch_tail
     head = 2 * k * D * D + D + D * 3 + 3
-    model = STBeamsNet(ModelConfig())
+    model = STBeamsNet(TABLE1)
     assert count_parameters(model) == imu + dvl + head == 1_425_667
 
 
@@ -162,7 +163,7 @@ def test_output_depends_on_both_branches():
     ],
 )
 def test_invalid_config_names_the_key(change, imu_len, dvl_len, message):
-    cfg = dataclasses.replace(ModelConfig(), **change)
+    cfg = dataclasses.replace(TABLE1, **change)
     with pytest.raises(ConfigError, match=re.escape(message)):
         check_config(cfg, imu_len, dvl_len)
     with pytest.raises(ConfigError, match=r"model\.|_len"):

@@ -11,7 +11,7 @@ from stbeamsnet.model.network import ModelConfig, integrals
 from stbeamsnet.model.training import TrainConfig, WindowsDataModule, fit, forecast, load_module
 from tables import mission_table
 
-TINY = ModelConfig(D=8, h=2, ffe=16, b=1, k=1)
+TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False)
 
 
 def samples(seeds):
@@ -204,7 +204,7 @@ def test_integral_channels_are_the_increments_to_the_target_epoch_and_normalised
     np.testing.assert_array_equal(out[0, :, 0].numpy(), [3 + 6 + 9, 6 + 9, 9, 0])  # what comes after each
     cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
     module = fit(
-        TRAIN, VAL, STATS, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=True), cfg, seed=0, progress=False
+        TRAIN, VAL, STATS, ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True), cfg, seed=0, progress=False
     )
     assert module.imu_mean.shape == (12,) and module.net.imu_branch.embed.conv.in_channels == 12
     values = integrals(torch.from_numpy(TRAIN["imu"])).double()

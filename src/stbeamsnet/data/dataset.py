@@ -45,7 +45,7 @@ class OutageConfig:
 @dataclass(frozen=True)
 class DatasetConfig:
     n_past: int = 3  # n previous measured DVL vectors
-    imu_intervals: int = 3  # DVL intervals of IMU each sample holds, oldest first (a model may use the last few)
+    imu_intervals: int = 4  # DVL intervals of IMU each sample holds, oldest first (a model may use the last few)
     train_on: str = "all"  # all | outage
     noise: NoiseConfig = field(default_factory=NoiseConfig)
 

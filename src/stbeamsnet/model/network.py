@@ -35,14 +35,14 @@ from stbeamsnet.model.blocks import FFN, PMA, SAB
 class ModelConfig:
     alpha: int = 2  # patch-embedding kernel size, in patches (Table 1)
     beta: int = 1  # patch-embedding stride, in patches
-    gamma: int = 1  # patch size: samples per patch of the IMU branch
-    D: int = 128  # Conv1d filters = latent width of every block
+    gamma: int = 10  # patch size: samples per patch of the IMU branch
+    D: int = 64  # Conv1d filters = latent width of every block
     h: int = 8  # attention heads; D must be divisible by h
-    ffe: int = 256  # feed-forward expansion: hidden width of every FFN
+    ffe: int = 128  # feed-forward expansion: hidden width of every FFN
     b: int = 2  # SABs stacked in each encoder
     k: int = 3  # PMA seed vectors: each branch outputs k x D
     dvl_gamma: int = 1  # patch size of the DVL branch (Table 1's gamma = 1 serves both branches)
-    integrals: bool = False  # add each IMU channel's integral to the target epoch as a channel (velocity and
+    integrals: bool = True  # add each IMU channel's integral to the target epoch as a channel (velocity and
     # attitude increments since every sample, so since every past DVL vector)
 
 

@@ -51,18 +51,18 @@ class TrainConfig:
     setup: str = "configured"  # configured: model.* and train.*; paper: paper_setup.* (the paper's row)
     lr: float = 1e-3  # peak learning rate
     batch_size: int = 64
-    max_epochs: int = 12
-    patience: int = 4  # epochs without a better validation loss before stopping
+    max_epochs: int = 16
+    patience: int = 16  # epochs without a better validation loss before stopping
     threads: int = 2  # torch intra-op threads (CPU)
     resume: bool = True  # continue an interrupted fold from its last checkpoint
     target: str = "residual"  # residual: v - MA(past) normalised; velocity: v normalised
     fresh_noise: bool = True  # a fresh DVL noise draw on the fit samples' past vectors every epoch
-    imu_intervals: int = 3  # DVL intervals of IMU the network sees, the newest ones (the paper: 1)
+    imu_intervals: int = 4  # DVL intervals of IMU the network sees, the newest ones (the paper: 1)
     optimizer: str = "adamw"  # adam | adamw
     weight_decay: float = 0.01  # AdamW's decoupled weight decay (adam: L2 in the gradient)
     schedule: str = "onecycle"  # constant | onecycle | cosine, over max_epochs
     mirror: bool = False  # also train on every fit sample reflected across the vehicle's x-z plane
-    val_draws: int = 1  # validation under this many noise draws (the dataset's, then fixed fresh ones)
+    val_draws: int = 3  # validation under this many noise draws (the dataset's, then fixed fresh ones)
 
 
 def check_train(cfg: TrainConfig) -> None:
