@@ -31,7 +31,11 @@ STATS = {
 def export(folder: Path, target: str = "residual") -> tuple[ForecastModule, Path]:
     torch.manual_seed(0)
     module = ForecastModule(
-        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False)), STATS, imu_len=10, dvl_len=3, target=target
+        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False)),
+        STATS,
+        imu_len=10,
+        dvl_len=3,
+        target=target,
     ).eval()
     return module, export_torchscript(module, folder / "model.ts", {"fold": "Trajectory1"})
 

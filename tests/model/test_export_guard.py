@@ -34,7 +34,9 @@ DVL = (np.array(STATS["v_mean"]) + np.array(STATS["v_std"]) * RNG.normal(size=(6
 @pytest.fixture(scope="module")
 def guarded(tmp_path_factory):
     torch.manual_seed(0)
-    module = ForecastModule(asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False)), STATS, imu_len=10, dvl_len=3).eval()
+    module = ForecastModule(
+        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False)), STATS, imu_len=10, dvl_len=3
+    ).eval()
     path = export_torchscript(module, tmp_path_factory.mktemp("guarded") / "model.ts", ranges=input_ranges(IMU, DVL))
     model, meta = load_exported(path)
     return module, model, meta, path
