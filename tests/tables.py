@@ -1,9 +1,22 @@
-"""Small canonical mission tables (the ingest stage's output layout) for tests."""
+"""Small canonical mission tables (the ingest stage's output layout) for tests, and the normalisation
+statistics and raw inputs (64 rows, IMU window 10, 3 past DVL vectors) of the export tests' tiny model."""
 
 import numpy as np
 import pandas as pd
 
 from stbeamsnet.data.ingest import window_columns
+
+STATS = {
+    "imu_mean": [0.1, -0.2, -9.8, 0.0, 0.01, -0.01],
+    "imu_std": [0.5, 0.4, 0.3, 0.02, 0.03, 0.05],
+    "v_mean": [1.5, 0.0, 0.05],
+    "v_std": [0.3, 0.1, 0.05],
+    "r_mean": [0.01, -0.02, 0.0],
+    "r_std": [0.05, 0.04, 0.02],
+}
+_RNG = np.random.default_rng(3)
+IMU = (np.array(STATS["imu_mean"]) + np.array(STATS["imu_std"]) * _RNG.normal(size=(64, 10, 6))).astype(np.float32)
+DVL = (np.array(STATS["v_mean"]) + np.array(STATS["v_std"]) * _RNG.normal(size=(64, 3, 3))).astype(np.float32)
 
 
 def mission_table(n_epochs: int, window: int = 10, seed: int = 0, offset: float = 0.0) -> pd.DataFrame:

@@ -15,20 +15,9 @@ from stbeamsnet.data.samples import concat, save
 from stbeamsnet.model.export import FLAGS, export_torchscript, input_ranges, load_exported
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.training import ForecastModule, forecast
-from tables import mission_table
+from tables import DVL, IMU, STATS, mission_table
 
 ROOT = Path(__file__).resolve().parents[2]
-STATS = {
-    "imu_mean": [0.1, -0.2, -9.8, 0.0, 0.01, -0.01],
-    "imu_std": [0.5, 0.4, 0.3, 0.02, 0.03, 0.05],
-    "v_mean": [1.5, 0.0, 0.05],
-    "v_std": [0.3, 0.1, 0.05],
-    "r_mean": [0.01, -0.02, 0.0],
-    "r_std": [0.05, 0.04, 0.02],
-}
-RNG = np.random.default_rng(3)
-IMU = (np.array(STATS["imu_mean"]) + np.array(STATS["imu_std"]) * RNG.normal(size=(64, 10, 6))).astype(np.float32)
-DVL = (np.array(STATS["v_mean"]) + np.array(STATS["v_std"]) * RNG.normal(size=(64, 3, 3))).astype(np.float32)
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Onboard export: a trained fold's forecast as one TorchScript file, normalisation baked in.
+"""Onboard export: a trained fold's forecast as one TorchScript file and one ONNX file, normalisation baked in.
 
 The file takes raw arrays, as the vehicle has them: the IMU window since the last DVL epoch (B, L, 6:
 acc x, y, z [m/s^2], gyro x, y, z [rad/s], oldest first, resampled to L samples) and the n previous
@@ -12,11 +12,17 @@ values lie far outside the training ranges (beyond them by more than `range_marg
 gets the moving average (MA) of its past vectors instead of the network's extrapolation, and a flag
 saying why: an outage must still get an answer, and MA is the pipeline's baseline. `forward` returns
 the velocity alone; `forecast_flagged` returns (velocity, flag), `flags` the flags (meta.json: FLAGS).
+
+The ONNX file (`export_onnx`, run by ONNX Runtime: model/runtime.py) computes the same rows and flags in
+its graph, but an ONNX graph cannot raise: a wrong shape is refused by ONNX Runtime itself (the batch
+size alone is free), and a row whose past DVL vectors are NaN or inf gets flag 4 and a NaN velocity.
+`runtime.OnnxForecast` turns both into the TorchScript file's errors, word for word.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import warnings
 from pathlib import Path
 
@@ -33,6 +39,8 @@ FLAGS = {
     2: "imu far outside the training range: MA",
     3: "dvl far outside the training range: MA",
 }
+# The ONNX graph's extra flag, for what the TorchScript file raises on (module docstring).
+ONNX_FLAGS = {**FLAGS, 4: "dvl not finite: no forecast (NaN); runtime.OnnxForecast raises"}
 RANGE_MARGIN = 0.5  # "far outside": beyond the training range by more than this fraction of its span
 
 
@@ -107,13 +115,33 @@ class Guarded(torch.nn.Module):
             raise ValueError(f"imu holds {imu.size(0)} rows and dvl {dvl.size(0)}")
         if not bool(torch.isfinite(dvl).all()):
             raise ValueError("dvl holds NaN or inf: give the last valid vectors (or forecasts), not invalid epochs")
+        return self.row_flags(imu, dvl)
+
+    def row_flags(self, imu: torch.Tensor, dvl: torch.Tensor) -> torch.Tensor:
+        """Return each row's flag (B,) 0..3 (FLAGS), whatever the shapes and the DVL values."""
         flag = torch.zeros(imu.size(0), dtype=torch.int64)
         flag = torch.where(((dvl < self.dvl_lo) | (dvl > self.dvl_hi)).flatten(1).any(dim=1), 3, flag)
         flag = torch.where(((imu < self.imu_lo) | (imu > self.imu_hi)).flatten(1).any(dim=1), 2, flag)
         return torch.where(~torch.isfinite(imu).flatten(1).all(dim=1), 1, flag)
 
 
-def metadata(module, extra: dict | None = None, ranges: dict | None = None, margin: float = RANGE_MARGIN) -> dict:
+class OnnxGuarded(Guarded):
+    """The input checks as graph operations, for ONNX: no raise, flag 4 and NaN for non-finite past DVL."""
+
+    def forward(self, imu: torch.Tensor, dvl: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return the velocity (B, 3) [m/s] and each row's flag (B,) (ONNX_FLAGS)."""
+        dvl_ok = torch.isfinite(dvl).flatten(1).all(dim=1)  # (B,)
+        flag = torch.where(dvl_ok, self.row_flags(imu, dvl), 4)
+        ok = flag == 0
+        # Rows the network does not answer get zeros, so that no NaN enters a matmul.
+        v = self.forecast(torch.where(ok.view(-1, 1, 1), imu, 0.0), torch.where(dvl_ok.view(-1, 1, 1), dvl, 0.0))
+        v = torch.where(ok.view(-1, 1), v, dvl.mean(dim=1))  # (B, 3)
+        return torch.where(dvl_ok.view(-1, 1), v, torch.nan), flag
+
+
+def metadata(
+    module, extra: dict | None = None, ranges: dict | None = None, margin: float = RANGE_MARGIN, flags: dict = FLAGS
+) -> dict:
     """Return what a user of the exported file needs to know: input shapes, units, channel order, model."""
     hp = module.hparams
     return {
@@ -138,7 +166,7 @@ def metadata(module, extra: dict | None = None, ranges: dict | None = None, marg
         "target": hp.target,
         "dtype": "float32",
         "guard": {
-            "flags": {str(k): v for k, v in FLAGS.items()},
+            "flags": {str(k): v for k, v in flags.items()},
             "errors": "a wrong shape, or past DVL vectors with NaN or inf",
             "training_ranges": ranges,
             "range_margin": margin if ranges is not None else None,
@@ -166,6 +194,46 @@ def export_torchscript(
     guarded = torch.jit.freeze(guarded, preserved_attrs=["forecast_flagged", "flags"])
     with atomic_file(Path(path), "wb") as f:
         torch.jit.save(guarded, f, _extra_files={META: json.dumps(metadata(module, extra, ranges, margin), indent=2)})
+    return Path(path)
+
+
+@torch.no_grad()
+def export_onnx(
+    module, path: Path, extra: dict | None = None, ranges: dict | None = None, margin: float = RANGE_MARGIN
+) -> Path:
+    """Return `path` after writing the module's forecast there as an ONNX file: inputs `imu` (B, L, 6) and `dvl`
+    (B, n, 3) float32, outputs `velocity` (B, 3) and `flag` (B,) int64, the metadata as the `meta.json` property."""
+    module = module.cpu().eval()
+    hp = module.hparams
+    guarded = OnnxGuarded(Forecast(module), hp.imu_len, hp.dvl_len, ranges, margin).eval()
+    example = (torch.zeros(2, hp.imu_len, 6), torch.zeros(2, hp.dvl_len, 3))
+    batch = torch.export.Dim("B")
+    quiet = [logging.getLogger(name) for name in ("torch.onnx", "torch.export", "torch._export")]
+    levels = [log.level for log in quiet]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the exporter's notes on axis names and optional packages
+        for log in quiet:
+            log.setLevel(logging.ERROR)
+        try:
+            program = torch.onnx.export(
+                guarded,
+                example,
+                input_names=["imu", "dvl"],
+                output_names=["velocity", "flag"],
+                dynamic_shapes={"imu": {0: batch}, "dvl": {0: batch}},
+                dynamo=True,
+                verbose=False,
+            )
+        finally:
+            for log, level in zip(quiet, levels):
+                log.setLevel(level)
+    proto = program.model_proto
+    meta = metadata(module, {**(extra or {}), "format": "onnx"}, ranges, margin, flags=ONNX_FLAGS)
+    meta["guard"]["errors"] = "none raised in the graph: ONNX Runtime refuses a wrong shape; flag 4 is no forecast"
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = META, json.dumps(meta, indent=2)
+    with atomic_file(Path(path), "wb") as f:
+        f.write(proto.SerializeToString())
     return Path(path)
 
 

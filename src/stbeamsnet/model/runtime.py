@@ -1,0 +1,70 @@
+"""ONNX Runtime forecast of an exported model.onnx: numpy arrays in, m/s out, the TorchScript file's errors.
+
+Imports numpy and onnxruntime only (no torch), as an onboard computer or a serving process would. The
+ONNX graph cannot raise (model/export.py), so `OnnxForecast` checks the shapes and turns flag 4 (past
+DVL vectors with NaN or inf) into the very errors model.ts raises: one behaviour for both files.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+META = "meta.json"  # the metadata property export_onnx writes (model/export.py: META)
+NO_FORECAST = 4  # the flag of a row whose past DVL vectors are not finite (export.ONNX_FLAGS)
+LEVELS = {
+    "disable": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
+    "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+    "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+    "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+}
+# The fastest level without accuracy cost in benchmarks/export_latency.py: "extended" and "all" fuse the
+# residual additions into the layer norms (SkipLayerNormalization), slower at batch 1 on one thread
+# (1.72 ms against 1.46 for the Table 1 model).
+DEFAULT_LEVEL = "basic"
+
+
+def session(path: Path | str, threads: int = 1, level: str = DEFAULT_LEVEL) -> ort.InferenceSession:
+    """Return an ONNX Runtime CPU session of `path` on `threads` threads at graph optimisation `level` (LEVELS)."""
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.graph_optimization_level = LEVELS[level]
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+class OnnxForecast:
+    """An exported model.onnx behind the checks model.ts makes: `forecast_flagged`, `flags`, and a call."""
+
+    def __init__(self, path: Path | str, threads: int = 1, level: str = DEFAULT_LEVEL):
+        self.session = session(path, threads, level)
+        self.meta = json.loads(self.session.get_modelmeta().custom_metadata_map[META])
+        self.imu_len = self.meta["inputs"]["imu"]["shape"][1]
+        self.dvl_len = self.meta["inputs"]["dvl"]["shape"][1]
+
+    def __call__(self, imu: np.ndarray, dvl: np.ndarray) -> np.ndarray:
+        """Return the velocity (B, 3) [m/s]: the network's, or MA where a row's flag is not 0."""
+        return self.forecast_flagged(imu, dvl)[0]
+
+    def forecast_flagged(self, imu: np.ndarray, dvl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the velocity (B, 3) [m/s] and each row's flag (B,); raise ValueError on what MA cannot answer."""
+        imu = np.ascontiguousarray(imu, dtype=np.float32)
+        dvl = np.ascontiguousarray(dvl, dtype=np.float32)
+        if imu.ndim != 3 or imu.shape[1] != self.imu_len or imu.shape[2] != 6:
+            raise ValueError(f"imu must be (B, {self.imu_len}, 6): acc x, y, z, gyro x, y, z; got {list(imu.shape)}")
+        if dvl.ndim != 3 or dvl.shape[1] != self.dvl_len or dvl.shape[2] != 3:
+            raise ValueError(f"dvl must be (B, {self.dvl_len}, 3): the past DVL vectors; got {list(dvl.shape)}")
+        if imu.shape[0] != dvl.shape[0]:
+            raise ValueError(f"imu holds {imu.shape[0]} rows and dvl {dvl.shape[0]}")
+        velocity, flag = self.session.run(None, {"imu": imu, "dvl": dvl})
+        if (flag == NO_FORECAST).any():
+            raise ValueError("dvl holds NaN or inf: give the last valid vectors (or forecasts), not invalid epochs")
+        return velocity, flag
+
+    def flags(self, imu: np.ndarray, dvl: np.ndarray) -> np.ndarray:
+        """Return each row's flag (B,): 0 the network answers, else why MA does; raise on what MA cannot answer."""
+        return self.forecast_flagged(imu, dvl)[1]

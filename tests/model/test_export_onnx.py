@@ -1,0 +1,96 @@
+"""The ONNX export run by ONNX Runtime: the module's forecasts, and model.ts's flags and errors word for word."""
+
+from dataclasses import asdict
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from stbeamsnet.model.export import ONNX_FLAGS, export_onnx, export_torchscript, input_ranges, load_exported
+from stbeamsnet.model.network import ModelConfig
+from stbeamsnet.model.runtime import LEVELS, OnnxForecast
+from stbeamsnet.model.training import ForecastModule, forecast
+from tables import DVL, IMU, STATS
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """A tiny module with integral channels (computed inside the graph), its ONNX and TorchScript files."""
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    model = asdict(ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=True))
+    stats = {**STATS, "imu_mean": STATS["imu_mean"] * 2, "imu_std": STATS["imu_std"] + [1.0] * 6}
+    module = ForecastModule(model, stats, imu_len=10, dvl_len=3).eval()
+    folder = tmp_path_factory.mktemp("onnx")
+    ranges = input_ranges(IMU, DVL)
+    onnx_path = export_onnx(module, folder / "model.onnx", {"fold": "Trajectory1"}, ranges=ranges)
+    ts, _ = load_exported(export_torchscript(module, folder / "model.ts", ranges=ranges))
+    return module, onnx_path, ts
+
+
+def test_onnx_file_forecasts_as_the_module_at_any_batch_size(exported):
+    module, path, _ = exported
+    runtime = OnnxForecast(path)
+    for batch in (1, 5, 64):  # exported on a batch of 2
+        out, flag = runtime.forecast_flagged(IMU[:batch], DVL[:batch])
+        assert out.shape == (batch, 3) and out.dtype == np.float32 and (flag == 0).all()
+        np.testing.assert_allclose(out, forecast(module, IMU[:batch], DVL[:batch]), rtol=0, atol=1e-5)
+    assert np.abs(out - DVL.mean(axis=1)).max() > 1e-3  # the network does contribute
+    for level in LEVELS:  # every graph optimisation level computes the same forecast
+        np.testing.assert_allclose(OnnxForecast(path, level=level)(IMU, DVL), out, rtol=0, atol=1e-5)
+
+
+def test_onnx_file_holds_its_metadata_and_declares_its_inputs(exported):
+    _, path, _ = exported
+    runtime = OnnxForecast(path)
+    meta = runtime.meta
+    assert meta["format"] == "onnx" and meta["fold"] == "Trajectory1" and meta["model"]["integrals"] is True
+    assert meta["guard"]["flags"] == {str(k): v for k, v in ONNX_FLAGS.items()}
+    inputs = {i.name: i.shape for i in runtime.session.get_inputs()}
+    assert inputs["imu"][1:] == [10, 6] and inputs["dvl"][1:] == [3, 3] and inputs["imu"][0] == inputs["dvl"][0]
+    assert [o.name for o in runtime.session.get_outputs()] == ["velocity", "flag"]
+    onnx.checker.check_model(onnx.load(str(path)))
+
+
+@pytest.mark.parametrize("kind, flag", [("imu nan", 1), ("gyro in deg/s", 2), ("dvl in cm/s", 3)])
+def test_onnx_file_flags_bad_rows_as_the_torchscript_file(exported, kind, flag):
+    _, path, ts = exported
+    imu, dvl = IMU[:4].copy(), DVL[:4].copy()
+    if kind == "imu nan":
+        imu[1, 3, 0] = np.nan
+    elif kind == "gyro in deg/s":
+        imu[1, :, 3:] *= 180 / np.pi * 10
+    else:
+        dvl[1] *= 100
+    v, flags = OnnxForecast(path).forecast_flagged(imu, dvl)
+    with torch.no_grad():
+        v_ts, flags_ts = ts.forecast_flagged(torch.from_numpy(imu), torch.from_numpy(dvl))
+    assert flags.tolist() == flags_ts.tolist() == [0, flag, 0, 0]
+    np.testing.assert_allclose(v, v_ts.numpy(), rtol=0, atol=1e-5)
+    np.testing.assert_allclose(v[1], dvl[1].mean(axis=0), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "imu_shape, dvl_shape, nan_dvl",
+    [((2, 9, 6), (2, 3, 3), False), ((2, 10), (2, 3, 3), False), ((2, 10, 6), (2, 2, 3), False)]
+    + [((2, 10, 6), (3, 3, 3), False), ((2, 10, 6), (2, 3, 3), True)],
+)
+def test_onnx_runtime_raises_the_torchscript_files_errors(exported, imu_shape, dvl_shape, nan_dvl):
+    _, path, ts = exported
+    imu, dvl = np.zeros(imu_shape, np.float32), np.ones(dvl_shape, np.float32)
+    if nan_dvl:
+        dvl[0, 1, 2] = np.nan
+    with pytest.raises(torch.jit.Error) as ts_err:
+        ts(torch.from_numpy(imu), torch.from_numpy(dvl))
+    with pytest.raises(ValueError) as err:
+        OnnxForecast(path)(imu, dvl)
+    assert str(ts_err.value).strip().splitlines()[-1] == f"builtins.ValueError: {err.value}"
+
+
+def test_the_graph_itself_answers_nan_and_flag_4_where_it_cannot_raise(exported):
+    _, path, _ = exported
+    dvl = DVL[:3].copy()
+    dvl[1, 0, 0] = np.inf
+    velocity, flag = OnnxForecast(path).session.run(None, {"imu": IMU[:3], "dvl": dvl})
+    assert flag.tolist() == [0, 4, 0] and np.isnan(velocity[1]).all() and np.isfinite(velocity[[0, 2]]).all()
