@@ -117,7 +117,7 @@ stages:
       - horizon
       - train.threads         # the summation order, so the last bits
     outs:
-      - ${paths.models}/${item.fold}/seed${item.seed}:   # best.ckpt, last.ckpt and model.ts (the onboard export)
+      - ${paths.models}/${item.fold}/seed${item.seed}:   # best.ckpt, last.ckpt, model.ts and model.onnx (the onboard exports)
           persist: true   # an interrupted entry resumes from its last checkpoint (train.resume)
       - ${paths.forecasts}/${item.fold}/seed${item.seed}.csv
       - ${paths.horizon}/${item.fold}/seed${item.seed}.csv
@@ -156,7 +156,7 @@ stages:
       - horizon
       - train.threads         # the summation order, so the last bits
     outs:
-      - ${paths.models}/${item.fold}/paper_seed${item.seed}:   # best.ckpt, last.ckpt and model.ts (the onboard export)
+      - ${paths.models}/${item.fold}/paper_seed${item.seed}:   # best.ckpt, last.ckpt, model.ts and model.onnx (the onboard exports)
           persist: true   # an interrupted entry resumes from its last checkpoint (train.resume)
       - ${paths.forecasts}/${item.fold}/paper_seed${item.seed}.csv
       - ${paths.horizon}/${item.fold}/paper_seed${item.seed}.csv

@@ -5,7 +5,7 @@
 Run by DVC, an entry's outs go to their fixed paths. In a Hydra multirun they go to the job's own folder
 under outputs/multirun/, so a sweep never touches the DVC outs, and the job evaluates its own folds.
 Each fold x seed writes its network's and the baselines' forecasts under every test noise draw, its test
-mission's long-outage forecasts (horizon) and its onboard model, model.ts.
+mission's long-outage forecasts (horizon) and its onboard model, model.ts and model.onnx.
 """
 
 from pathlib import Path
@@ -64,6 +64,7 @@ def main(cfg) -> None:
         experiment=cfg.mlflow.experiment,
         parent_name=f"sweep {overrides}" if sweep else f"pipeline ({cfg.profile_name})",
         params=plain(cfg),
+        dataset=Path(cfg.paths.dataset),
     )
     samples = load(Path(cfg.paths.dataset) / "samples.npz")
     for name in names:

@@ -5,6 +5,10 @@ Every pipeline execution gets a parent run; each fold x seed training is a child
 run as separate DVC stages (separate processes), so a parent is found again by a key: the hash of the
 configuration (all but the fold, seed and setup) and the git commit. An entry (fold/method/seed) that
 already has a finished child in the newest parent with that key starts a new parent: a new execution.
+
+A child run carries MLflow's standard source tags (`mlflow.source.*`, with the git commit) and its
+dataset as a run input whose digest is the DVC hash of the dataset folder. Its model (model/serving.py)
+is registered under one name per experiment; `set_best_alias` points the alias at the best version.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import json
 import os
 import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -26,6 +31,7 @@ PARENT_KEY = "stbeamsnet.parent_key"
 ROLE = "stbeamsnet.role"
 ENTRY = "stbeamsnet.entry"  # a child's fold/method/seed
 PROCESS = "stbeamsnet.process"  # host:pid of the process that ran a child run
+BEST = "best"  # the alias of the registered model's best version (set_best_alias)
 
 
 def tracking_uri(uri: str | None = None) -> str:
@@ -56,18 +62,109 @@ def check_reachable(uri: str) -> None:
         raise ConfigError(f"mlflow.tracking_uri: {uri} cannot be opened ({str(err).splitlines()[0]})") from None
 
 
+def _git(*args: str) -> str:
+    return subprocess.run(["git", *args], capture_output=True, text=True, check=True, cwd=repo_root()).stdout.strip()
+
+
 def git_commit() -> str:
     """Return the current git commit, with '+dirty' when the work tree has changes, or 'unknown'."""
     try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True, cwd=repo_root()
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, cwd=repo_root()
-        ).stdout.strip()
-        return commit + ("+dirty" if dirty else "")
+        return _git("rev-parse", "HEAD") + ("+dirty" if _git("status", "--porcelain", "--untracked-files=no") else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+
+
+def source_tags() -> dict[str, str]:
+    """Return MLflow's standard source tags of this process: entry point, type, user and git commit, branch,
+    remote, dirty (what fills the UI's Source column)."""
+    from mlflow.tracking.context.registry import resolve_tags
+    from mlflow.utils import mlflow_tags as t
+
+    tags = {k: v for k, v in resolve_tags().items() if k.startswith("mlflow.source.") or k == t.MLFLOW_USER}
+    entry = Path(sys.argv[0]).resolve()
+    if entry.is_relative_to(repo_root()):  # pipeline/train.py, not the full path of this checkout
+        tags[t.MLFLOW_SOURCE_NAME] = str(entry.relative_to(repo_root()))
+    commit = git_commit()
+    if commit != "unknown":
+        tags[t.MLFLOW_GIT_COMMIT], dirty = commit.split("+")[0], commit.endswith("+dirty")
+        tags[t.MLFLOW_GIT_DIRTY] = str(dirty).lower()
+        for key, args in (
+            (t.MLFLOW_GIT_BRANCH, ("branch", "--show-current")),
+            (t.MLFLOW_GIT_REPO_URL, ("remote", "get-url", "origin")),
+        ):
+            with contextlib.suppress(OSError, subprocess.CalledProcessError):
+                if value := _git(*args):
+                    tags[key] = value
+    return tags
+
+
+def dataset_digest(folder: Path) -> tuple[str, str]:
+    """Return (digest, where from) of a dataset folder: DVC's hash of it in dvc.lock when the files match it,
+    else the md5 of its samples.npz (a folder DVC does not track, or one changed since `dvc repro`)."""
+    import yaml
+
+    folder = Path(folder).resolve()
+    samples = folder / "samples.npz"
+    md5 = hashlib.md5(samples.read_bytes()).hexdigest()
+    lock = repo_root() / "dvc.lock"
+    if lock.exists() and folder.is_relative_to(repo_root()):
+        path = str(folder.relative_to(repo_root()))
+        stages = (yaml.safe_load(lock.read_text()) or {}).get("stages", {})
+        for out in (o for stage in stages.values() for o in stage.get("outs", [])):
+            if out.get("path") == path and str(out.get("md5", "")).endswith(".dir"):
+                # The .dir manifest in DVC's cache lists each file's md5: the lock's hash is this folder's if
+                # samples.npz is the one it lists.
+                h = out["md5"]
+                manifest = repo_root() / ".dvc" / "cache" / "files" / "md5" / h[:2] / h[2:]
+                if manifest.exists():
+                    entries = {e["relpath"]: e["md5"] for e in json.loads(manifest.read_text())}
+                    if entries.get("samples.npz") == md5:
+                        return h, "dvc.lock"
+    return md5, "md5 of samples.npz"
+
+
+def log_dataset(mlflow_client, run_id: str, folder: Path, context: str = "training") -> None:
+    """Log the dataset folder as the run's input (the UI's Dataset column), its digest from `dataset_digest`."""
+    from mlflow.entities import Dataset, DatasetInput, InputTag
+    from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT
+
+    digest, origin = dataset_digest(folder)
+    dataset = Dataset(
+        name=Path(folder).name,
+        digest=digest,
+        source_type="local",
+        source=json.dumps({"uri": Path(folder).resolve().as_uri()}),
+        profile=json.dumps({"digest": origin}),
+    )
+    mlflow_client.log_inputs(run_id, datasets=[DatasetInput(dataset, tags=[InputTag(MLFLOW_DATASET_CONTEXT, context)])])
+
+
+def register(uri: str, model_uri: str, name: str, tags: dict):
+    """Return the new ModelVersion of `model_uri` under the registered model `name` of the store `uri` (the
+    registered model created if missing)."""
+    import mlflow
+
+    mlflow.set_tracking_uri(uri)
+    return mlflow.register_model(model_uri, name, tags={k: str(v) for k, v in tags.items()})
+
+
+def set_best_alias(mlflow_client, name: str, match: dict[str, str], score: str, alias: str = BEST) -> str | None:
+    """Point `alias` of registered model `name` at the version with the lowest tag `score` among those whose
+    tags equal `match`, the newest version of each fold and seed alone; return that version (None if none).
+
+    Every entry calls it after registering its own version, so whichever finishes last sees them all.
+    """
+    latest = {}
+    for v in mlflow_client.search_model_versions(f"name = '{name}'"):
+        if all(v.tags.get(k) == str(want) for k, want in match.items()) and score in v.tags:
+            key = (v.tags.get("fold"), v.tags.get("seed"))
+            if key not in latest or int(v.version) > int(latest[key].version):
+                latest[key] = v
+    if not latest:
+        return None
+    best = min(latest.values(), key=lambda v: (float(v.tags[score]), int(v.version)))
+    mlflow_client.set_registered_model_alias(name, alias, best.version)
+    return str(best.version)
 
 
 def flatten(params: dict, prefix: str = "") -> dict[str, str]:

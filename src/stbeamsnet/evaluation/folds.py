@@ -1,8 +1,14 @@
 """The train stage's fold x seed: train ST-BeamsNet, forecast the test mission's outages with every method.
 
 The forecasts cover every test noise draw. The fold also forecasts the test mission under long outages
-(the horizon evaluation) and exports its model for onboard use (model.export). Used by the DVC train
-stage (outs at fixed paths) and by Hydra sweeps (outs in the sweep's folder).
+(the horizon evaluation) and exports its model for onboard use (model.export: model.ts and model.onnx).
+Used by the DVC train stage (outs at fixed paths) and by Hydra sweeps (outs in the sweep's folder).
+
+Tracked, the child run also gets the dataset as its input, the model as an MLflow model (a pyfunc around
+model.onnx, model/serving.py) registered under the experiment's name with its fold, seed and method as
+tags, and the alias `best` (`best_paper` for the paper's setup) moves to the version with the lowest
+validation speed RMSE [m/s] among this configuration's folds and seeds. Validation, not test: the test
+mission must choose nothing; RMSE in m/s, not the loss, which each fold normalises by its own spread.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import torch
 
@@ -20,15 +27,17 @@ from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import Fold, fold_samples, newest_imu
 from stbeamsnet.evaluation.forecasts import draw_predictions, horizon_table, table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
+from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.io import atomic_file, write_json
-from stbeamsnet.model.export import export_torchscript, input_ranges
+from stbeamsnet.model.export import export_onnx, export_torchscript, input_ranges
 from stbeamsnet.model.network import ModelConfig, check_config
-from stbeamsnet.model.training import TrainConfig, fit
+from stbeamsnet.model.training import TrainConfig, fit, forecast
+from stbeamsnet.names import MODEL
 
 
 @dataclass(frozen=True)
 class FoldOutputs:
-    model_dir: Path  # checkpoints: best.ckpt (the model), last.ckpt (resume); model.ts (onboard export)
+    model_dir: Path  # checkpoints: best.ckpt (the model), last.ckpt (resume); model.ts, model.onnx (onboard export)
     forecasts: Path  # every method's forecasts of the test outages under every noise draw
     metrics: Path  # their metrics (this seed, all draws)
     horizon: Path | None = None  # forecasts of the test mission under long outages, every draw
@@ -68,6 +77,7 @@ class Tracking:
     experiment: str
     parent_name: str
     params: dict  # the whole configuration, logged on every run
+    dataset: Path | None = None  # the dataset folder: the run's input, its DVC hash the digest
 
 
 @contextlib.contextmanager
@@ -115,8 +125,10 @@ def run_fold(
             parent,
             f"fold {fold.name} {run.method} seed {run.seed}",
             params,
-            tags={tracking.ENTRY: entry},
+            tags={tracking.ENTRY: entry, **tracking.source_tags()},
         )
+        if track.dataset is not None:
+            tracking.log_dataset(mlflow_client, run_id, track.dataset)
         logger = MLFlowLogger(
             experiment_name=track.experiment, tracking_uri=tracking.tracking_uri(track.uri), run_id=run_id
         )
@@ -148,10 +160,13 @@ def run_fold(
         meta = {"fold": fold.name, "fit_missions": list(fold.fit), "seed": run.seed, "method": run.method}
         ranges = input_ranges(train_s["imu"], train_s["dvl_past"])
         export_torchscript(module, outputs.model_dir / "model.ts", meta, ranges=ranges)
+        onnx_path = export_onnx(module, outputs.model_dir / "model.onnx", meta, ranges=ranges)
+        checks = export_checks(module, onnx_path, val_s, test_s)
     if track is not None:
         from stbeamsnet.plots import forecast_figure
 
         tracking.log_metrics(mlflow_client, run_id, metrics, prefix="test.")
+        tracking.log_metrics(mlflow_client, run_id, checks)
         if curves is not None:
             tracking.log_curves(mlflow_client, run_id, curves, prefix="horizon.")
         figure = outputs.forecasts.with_suffix(".png")
@@ -161,10 +176,59 @@ def run_fold(
             (figure, None),
             (outputs.model_dir / "best.ckpt", None),
             (outputs.model_dir / "model.ts", None),
+            (onnx_path, None),
             (outputs.horizon, "horizon"),  # named like the forecasts: a folder of its own
         ):
             if path is not None and path.exists():
                 mlflow_client.log_artifact(run_id, str(path), folder)
         figure.unlink(missing_ok=True)
+        register_model(mlflow_client, track, run_id, run, onnx_path, test_s, checks["val.rmse_mps"])
         mlflow_client.set_terminated(run_id)
     return metrics
+
+
+def export_checks(module, onnx_path: Path, val: dict, test: dict) -> dict[str, float]:
+    """Return the validation speed RMSE [m/s] (what picks the best version), the largest difference [m/s] between
+    the ONNX file's forecasts (ONNX Runtime) of the test samples and the module's (MA where the file's input
+    check flags a row), and the share of test rows flagged."""
+    from stbeamsnet.model.runtime import OnnxForecast
+
+    onnx = OnnxForecast(onnx_path, threads=1)
+    parts = [
+        onnx.forecast_flagged(test["imu"][i : i + 1024], test["dvl_past"][i : i + 1024])
+        for i in range(0, len(test["imu"]), 1024)
+    ]
+    on_file = np.concatenate([v for v, _ in parts]) if parts else np.zeros((0, 3))
+    flagged = np.concatenate([f for _, f in parts]) != 0 if parts else np.zeros(0, bool)
+    expected = np.where(
+        flagged[:, None], test["dvl_past"].mean(axis=1), forecast(module, test["imu"], test["dvl_past"])
+    )
+    return {
+        "val.rmse_mps": speed_metrics(val["target"], forecast(module, val["imu"], val["dvl_past"]))["rmse"],
+        "export.onnx_max_abs_diff_mps": float(np.abs(on_file - expected).max()) if len(expected) else 0.0,
+        "export.flagged_share": float(flagged.mean()) if len(flagged) else 0.0,
+    }
+
+
+def register_model(
+    mlflow_client, track: Tracking, run_id: str, run: FoldRun, onnx_path: Path, test: dict, score: float
+):
+    """Log the fold's MLflow model, register it under the experiment's name, move the best alias (module docstring)."""
+    from stbeamsnet.model.serving import log_model
+
+    example = {"imu": test["imu"][:1], "dvl": test["dvl_past"][:1]}
+    uri = tracking.tracking_uri(track.uri)
+    info = log_model(uri, run_id, onnx_path, example)
+    key = tracking.parent_key(track.params)
+    tags = {
+        "fold": run.fold.name,
+        "seed": run.seed,
+        "method": run.method,
+        "val_rmse_mps": score,
+        tracking.PARENT_KEY: key,
+    }
+    tracking.register(uri, info.model_uri, track.experiment, tags)
+    alias = tracking.BEST if run.method == MODEL else f"{tracking.BEST}_{run.method.removeprefix(MODEL + '_')}"
+    tracking.set_best_alias(
+        mlflow_client, track.experiment, {"method": run.method, tracking.PARENT_KEY: key}, "val_rmse_mps", alias
+    )
