@@ -15,17 +15,9 @@ from stbeamsnet.data.samples import concat, save
 from stbeamsnet.model.export import export_torchscript, load_exported
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.training import ForecastModule, forecast
-from tables import mission_table
+from tables import STATS, mission_table
 
 ROOT = Path(__file__).resolve().parents[2]
-STATS = {
-    "imu_mean": [0.1, -0.2, -9.8, 0.0, 0.01, -0.01],
-    "imu_std": [0.5, 0.4, 0.3, 0.02, 0.03, 0.05],
-    "v_mean": [1.5, 0.0, 0.05],
-    "v_std": [0.3, 0.1, 0.05],
-    "r_mean": [0.01, -0.02, 0.0],
-    "r_std": [0.05, 0.04, 0.02],
-}
 
 
 def export(folder: Path, target: str = "residual") -> tuple[ForecastModule, Path]:
@@ -94,14 +86,22 @@ def test_example_runs_on_the_file_alone(exported, tmp_path):
     assert true_speed == pytest.approx(np.linalg.norm(part["target"][0]), abs=1e-3)
 
 
-def test_latency_benchmark_prints_json(exported):
-    _, path = exported
+def test_latency_benchmark_prints_each_runtimes_latency_and_accuracy_cost():
     done = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks/export_latency.py"), str(path), "--calls", "30", "--warmup", "3"],
+        [sys.executable, str(ROOT / "benchmarks/export_latency.py"), "--imu-len", "10", "--rows", "16"]
+        + ["--calls", "30", "--warmup", "3"],
         capture_output=True,
         text=True,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads(done.stdout)
     assert result["threads"] == 1 and result["calls"] == 30 and result["inputs"]["imu"] == [1, 10, 6]
-    assert 0 < result["min_ms"] <= result["median_ms"] <= result["p99_ms"]
+    runtimes = result["runtimes"]
+    assert {"eager", "torchscript", "onnxruntime_disable", "onnxruntime_all"} <= set(runtimes)
+    for entry in runtimes.values():
+        assert 0 < entry["min_ms"] <= entry["median_ms"] <= entry["p90_ms"] <= entry["p99_ms"]
+    assert runtimes["eager"]["max_abs_diff_mps"] == 0
+    assert runtimes["onnxruntime_all"]["max_abs_diff_mps"] <= 1e-5
+    assert runtimes[result["onboard_path"]]["max_abs_diff_mps"] <= 1e-5
+    if "onnxruntime_int8_all" in runtimes:  # int8 rounds the weights: a cost, but a small one
+        assert 1e-5 < runtimes["onnxruntime_int8_all"]["max_abs_diff_mps"] < 0.05
