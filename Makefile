@@ -47,8 +47,10 @@ server: setup
 	$(BIN)/mlflow server --backend-store-uri $(BACKEND) --artifacts-destination $(SERVER_DIR)/artifacts \
 		--host $(HOST) --port $(PORT) --workers 1 $(SERVER_OPTS)
 
+# Training samples/s and ratio_of_matmul_peak, then each runtime's single-forecast latency (batch 1, one thread).
 bench: setup
 	$(BIN)/python benchmarks/speed.py
+	$(BIN)/python benchmarks/export_latency.py
 
 clean-env:
 	rm -rf $(VENV)

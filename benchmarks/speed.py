@@ -1,11 +1,14 @@
 """Prints JSON: training throughput, FLOPs, share of the matmul peak, forecast latency, peak RSS.
 
-    python benchmarks/speed.py [--threads 2] [--batch-size 64] [--seconds 10] [--compile]
+    python benchmarks/speed.py [--threads 2] [--batch-size 64] [--seconds 10] [--compile] [--bf16]
 
 The Table 1 model on random data of the real shapes (IMU (B, 100, 6), DVL (B, 3, 3)),
-trained with MSE and Adam (fused, its CPU kernel; plain Adam alongside). The machine is
-shared and stalls now and then, so throughput is the median over short windows, fused and
-plain interleaved, and the load average at the start says whether something else ran.
+trained with MSE and Adam (fused, its CPU kernel, as training uses; plain and foreach Adam
+alongside). The machine is shared and stalls now and then, so throughput is the median over
+short windows, the variants interleaved, and the load average at the start says whether
+something else ran. `ratio_of_matmul_peak` is the fused step's achieved FLOP/s over the best
+dense float32 matmul's. `--bf16` also times the fused step under bf16 autocast (fp32 master
+weights), a change of numerics that training does not make.
 """
 
 import argparse
@@ -59,22 +62,29 @@ def time_calls(f, seconds: float, warmup: int = 5) -> list[float]:
     return times
 
 
-def train_rates(model, imu, dvl, y, seconds: float, windows: int = 10) -> dict[str, list[float]]:
-    """Returns the samples/s of each window of Adam + MSE steps, fused and plain Adam interleaved."""
+def train_rates(model, imu, dvl, y, seconds: float, bf16: bool, windows: int = 10) -> dict[str, list[float]]:
+    """Returns the samples/s of each window of Adam + MSE steps, the Adam variants interleaved."""
+    params = list(model.parameters())
+    # On CPU tensors Adam defaults to its per-tensor loop ("plain"); foreach and fused are opt-in.
     opts = {
-        "fused": torch.optim.Adam(model.parameters(), lr=1e-3, fused=True),
-        "plain": torch.optim.Adam(model.parameters(), lr=1e-3),
+        "fused": (torch.optim.Adam(params, lr=1e-3, fused=True), False),
+        "plain": (torch.optim.Adam(params, lr=1e-3, foreach=False), False),
+        "foreach": (torch.optim.Adam(params, lr=1e-3, foreach=True), False),
     }
+    if bf16:
+        opts["fused_bf16_autocast"] = (torch.optim.Adam(params, lr=1e-3, fused=True), True)
 
-    def step(opt):
+    def step(opt, autocast):
         opt.zero_grad(set_to_none=True)
-        F.mse_loss(model(imu, dvl), y).backward()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            out = model(imu, dvl)
+        F.mse_loss(out.float(), y).backward()
         opt.step()
 
     rates = {name: [] for name in opts}
     for _ in range(windows):
-        for name, opt in opts.items():
-            times = time_calls(lambda opt=opt: step(opt), seconds / windows / 2, warmup=2)
+        for name, (opt, autocast) in opts.items():
+            times = time_calls(lambda o=opt, a=autocast: step(o, a), seconds / windows / len(opts), warmup=2)
             rates[name].append(imu.shape[0] * len(times) / sum(times))
     return rates
 
@@ -118,6 +128,7 @@ def main():
         action="store_true",
         help="also time the forecast of torch.compile(freezing, C++ wrapper); about 20 s to compile",
     )
+    p.add_argument("--bf16", action="store_true", help="also time training under bf16 autocast")
     args = p.parse_args()
     load_at_start = os.getloadavg()[0]
     torch.set_num_threads(args.threads)
@@ -131,7 +142,7 @@ def main():
     flops_per_sample = fwd_bwd / B
     mm = matmul_flops(args.seconds)
     mm_peak = max(mm.values())
-    rates = train_rates(model, imu, dvl, y, 2 * args.seconds)
+    rates = train_rates(model, imu, dvl, y, 2 * args.seconds, args.bf16)
     rate = statistics.median(rates["fused"])
     achieved = flops_per_sample * rate
 
@@ -154,12 +165,12 @@ def main():
                 "parameters": count_parameters(model),
                 "train_samples_per_s": round(rate, 1),
                 "train_samples_per_s_best_window": round(max(rates["fused"]), 1),
-                "train_samples_per_s_plain_adam": round(statistics.median(rates["plain"]), 1),
+                "ratio_of_matmul_peak": round(achieved / mm_peak, 3),
+                **{f"train_samples_per_s_{k}_adam": round(statistics.median(v), 1) for k, v in rates.items()},
                 "flops_per_sample_forward": fwd // B,
                 "flops_per_sample_train_step": fwd_bwd // B,
                 "achieved_gflops": round(achieved / 1e9, 1),
                 "matmul_gflops": {str(n): round(r / 1e9, 1) for n, r in mm.items()},
-                "achieved_over_matmul_peak": round(achieved / mm_peak, 3),
                 "forecast_latency_ms_1thread_median": round(1e3 * statistics.median(lat), 3),
                 "forecast_latency_ms_1thread_p90": round(1e3 * sorted(lat)[int(0.9 * len(lat))], 3),
                 **compiled,
