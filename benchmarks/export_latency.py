@@ -31,7 +31,7 @@ import torch
 
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.model.export import META, export_onnx, export_torchscript, input_ranges, load_exported
-from stbeamsnet.model.network import ModelConfig
+from stbeamsnet.model.network import TABLE1
 from stbeamsnet.model.runtime import LEVELS, OnnxForecast
 from stbeamsnet.model.training import ForecastModule, forecast, load_module
 
@@ -59,7 +59,7 @@ def the_module(model: str | None, imu_len: int) -> tuple[ForecastModule, str]:
     """Return the module of a fold's folder or checkpoint, or an untrained Table 1 model, and its description."""
     if model is None:
         torch.manual_seed(0)
-        return ForecastModule(asdict(ModelConfig()), STATS, imu_len=imu_len, dvl_len=3), "untrained Table 1 model"
+        return ForecastModule(asdict(TABLE1), STATS, imu_len=imu_len, dvl_len=3), "untrained Table 1 model"
     path = Path(model)
     path = path / "best.ckpt" if path.is_dir() else path
     return load_module(path), str(path)

@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.flop_counter import FlopCounterMode
 
-from stbeamsnet.model.network import ModelConfig, STBeamsNet, count_parameters
+from stbeamsnet.model.network import TABLE1, STBeamsNet, count_parameters
 
 IMU_LEN, IMU_CH, DVL_LEN, DVL_CH = 100, 6, 3, 3
 
@@ -136,7 +136,7 @@ def main():
     g = torch.Generator().manual_seed(0)
     B = args.batch_size
 
-    model = STBeamsNet(ModelConfig(), IMU_LEN, IMU_CH, DVL_LEN, DVL_CH)
+    model = STBeamsNet(TABLE1, IMU_LEN, IMU_CH, DVL_LEN, DVL_CH)
     imu, dvl, y = random_batch(B, g)
     fwd, fwd_bwd = count_flops(model, imu, dvl, y)
     flops_per_sample = fwd_bwd / B

@@ -1,7 +1,7 @@
 """Forecast an AUV's body velocity through a complete DVL outage with an exported ST-BeamsNet, torch alone.
 
-    python examples/onboard_forecast.py models/Trajectory1/model.ts                            # a steady cruise
-    python examples/onboard_forecast.py models/Trajectory1/model.ts data/dataset/samples.npz   # logged data
+    python examples/onboard_forecast.py models/Trajectory1/seed42/model.ts                            # a steady cruise
+    python examples/onboard_forecast.py models/Trajectory1/seed42/model.ts data/dataset/samples.npz   # logged data
 
 The file (written by the train stage) holds the network with its normalisation: raw IMU and DVL
 arrays in, m/s out. It loads with torch.jit.load, no project code; its meta.json gives the input

@@ -19,7 +19,7 @@ def exported(tmp_path_factory):
     """A tiny module with integral channels (computed inside the graph), its ONNX and TorchScript files."""
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    model = asdict(ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=True))
+    model = asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True))
     stats = {**STATS, "imu_mean": STATS["imu_mean"] * 2, "imu_std": STATS["imu_std"] + [1.0] * 6}
     module = ForecastModule(model, stats, imu_len=10, dvl_len=3).eval()
     folder = tmp_path_factory.mktemp("onnx")

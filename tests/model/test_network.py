@@ -7,6 +7,7 @@ import torch.nn.functional as F
 
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.network import (
+    TABLE1,
     ModelConfig,
     PatchEmbedding,
     STBeamsNet,
@@ -16,7 +17,6 @@ from stbeamsnet.model.network import (
 )
 
 TINY = ModelConfig(gamma=1, D=16, h=2, ffe=32, b=1, k=1, integrals=False)
-TABLE1 = ModelConfig(alpha=2, beta=1, gamma=1, D=128, h=8, ffe=256, b=2, k=3, dvl_gamma=1, integrals=False)
 
 
 @pytest.mark.parametrize(

@@ -46,6 +46,10 @@ class ModelConfig:
     # attitude increments since every sample, so since every past DVL vector)
 
 
+# The paper's Table 1, which the paper setup (paper_setup.model), the tests and the benchmarks name.
+TABLE1 = ModelConfig(alpha=2, beta=1, gamma=1, D=128, h=8, ffe=256, b=2, k=3, dvl_gamma=1, integrals=False)
+
+
 def n_patches(length: int, gamma: int) -> int:
     """Returns the number of patches of gamma samples that cover `length` samples: ceil(length / gamma)."""
     return -(-length // gamma)
