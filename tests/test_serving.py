@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -18,6 +17,7 @@ import pytest
 import torch
 from mlflow.tracking import MlflowClient
 
+from servers import wait_until_up
 from stbeamsnet import tracking
 from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows, mission_seed
@@ -151,15 +151,8 @@ def server(entry, tmp_path):
     log = open(tmp_path / "serve.log", "w")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 180
     try:
-        while True:
-            try:
-                urllib.request.urlopen(url + "/ping", timeout=2)
-                break
-            except OSError:
-                assert proc.poll() is None and time.monotonic() < deadline, (tmp_path / "serve.log").read_text()[-3000:]
-                time.sleep(0.5)
+        wait_until_up(url + "/ping", proc, tmp_path / "serve.log")
         yield url
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the server and its workers: nothing to shut down cleanly

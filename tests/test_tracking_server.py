@@ -5,14 +5,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
-import urllib.request
 from pathlib import Path
 
 import optuna
 import pytest
 from mlflow.tracking import MlflowClient
 
+from servers import wait_until_up
 from stbeamsnet import tracking
 from tiny_project import ROOT, finish, free_port, stage, tiny_inputs
 
@@ -34,14 +33,7 @@ def server(tmp_path, postgres_db):
     log = open(tmp_path / "server.log", "w")  # noqa: SIM115 - closed below
     proc = subprocess.Popen(make, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 180
-    while True:
-        try:
-            urllib.request.urlopen(url + "/health", timeout=2)
-            break
-        except OSError:
-            assert proc.poll() is None and time.monotonic() < deadline, (tmp_path / "server.log").read_text()[-3000:]
-            time.sleep(0.5)
+    wait_until_up(url + "/health", proc, tmp_path / "server.log")
     try:
         yield url
     finally:

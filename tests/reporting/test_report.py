@@ -22,6 +22,15 @@ ROOT = Path(__file__).resolve().parents[2]
 FOLDS = ("Trajectory1", "Trajectory2")
 # "zeta" stands for a method added later: the report must list it without being told.
 NOISE = {"st_beamsnet": 0.03, "ma": 0.05, "last": 0.08, "zeta": 0.04, "oracle": 0.02}
+# The report's method rows of these inputs (no paper setup), by label, in order.
+METHOD_ROWS = {
+    "ST-BeamsNet": "st_beamsnet",
+    "ST-BeamsNet (ensemble)": "st_beamsnet_ens",
+    "MA": "ma",
+    "last": "last",
+    "zeta": "zeta",
+    "oracle": "oracle",
+}
 
 
 def forecasts(fold: str, fold_number: int, seed: int, draws: int = 2, n: int = 14) -> pd.DataFrame:
@@ -286,14 +295,7 @@ def test_error_density_stats_agree_with_the_predictions(report):
     (rows,) = md_tables(md)["Speed error density (Fig. 4)"]
     tables = pd.concat([pd.read_csv(root / f"reports/predictions/{f}.csv") for f in FOLDS])
     s_true = np.linalg.norm(tables[["vx_true", "vy_true", "vz_true"]].to_numpy(), axis=1)
-    names = {
-        "ST-BeamsNet": "st_beamsnet",
-        "ST-BeamsNet (ensemble)": "st_beamsnet_ens",
-        "MA": "ma",
-        "last": "last",
-        "zeta": "zeta",
-        "oracle": "oracle",
-    }
+    names = METHOD_ROWS
     assert [r["method"] for r in rows] == list(names)
     for row in rows:
         m = names[row["method"]]

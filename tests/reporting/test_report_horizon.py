@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from test_report import FOLDS, make_inputs, md_tables
+from test_report import FOLDS, METHOD_ROWS, make_inputs, md_tables
 
 from stbeamsnet.evaluation.evaluate import evaluate_horizon
 from stbeamsnet.reporting.inputs import ReportPaths, read_inputs
@@ -85,14 +85,7 @@ def test_noise_floor_gives_each_rmse_as_a_multiple_of_the_oracles(report):
     _, paths, metrics, _, md = report
     o = metrics["overall"]
     (rows,) = md_tables(md)["Noise floor: how much is left to gain"]
-    names = {
-        "ST-BeamsNet": "st_beamsnet",
-        "ST-BeamsNet (ensemble)": "st_beamsnet_ens",
-        "MA": "ma",
-        "last": "last",
-        "zeta": "zeta",
-        "oracle": "oracle",
-    }
+    names = METHOD_ROWS
     assert [r["method"] for r in rows] == list(names)
     for row in rows:
         m = names[row["method"]]
