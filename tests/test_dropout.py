@@ -53,10 +53,17 @@ def test_a_dvl_dropout_is_masked_in_the_data_summary_and_excluded_from_the_metri
     clean = pd.read_csv(project / "reports/predictions/Trajectory1.csv")
     assert len(scored) == len(clean) - 6  # the same 399-epoch length: 6 scheduled outage epochs dropped
     metrics = json.loads((project / "reports/metrics.json").read_text())
+    # The predictions file is the paper's protocol, to its CSV's 1e-6 m/s (the ensemble's mean is rounded twice).
     for method, values in table_metrics(scored).items():
-        assert metrics["folds"]["Trajectory3"][method]["rmse"] == pytest.approx(values["rmse"], rel=1e-9)
-    horizon = pd.read_csv(project / "reports/horizon/Trajectory3.csv")
-    assert not (set(horizon["t_s"].round(6)) & t_blank)
+        assert metrics["paper_protocol"]["folds"]["Trajectory3"][method]["rmse"] == pytest.approx(
+            values["rmse"], rel=1e-6
+        )
+    # Every seed's forecasts under every noise draw, and its long outages, skip the blanked epochs too.
+    for name in ("forecasts", "horizon"):
+        files = sorted((project / "reports" / name / "Trajectory3").glob("*.csv"))
+        assert len(files) == 3  # seeds 42 and 43, the paper setup's 42
+        for f in files:
+            assert not (set(pd.read_csv(f)["t_s"].round(6)) & t_blank), f
 
     report = (project / "reports/report.md").read_text()
     assert "| Trajectory3 | 20 | sentinel 20 | 23 | 6 |" in report
