@@ -86,7 +86,8 @@ def _inline(text_: str) -> str:
 STYLE_CSS = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:1em 0;font-size:0.9em}th,td{border:1px solid #ccc;padding:3px 8px}
 th{background:#f3f3f3}td.num{text-align:right;font-variant-numeric:tabular-nums}
-figure{margin:1em 0}img{max-width:100%}figcaption{font-size:0.9em;color:#555}code{font-size:0.9em}"""
+figure{margin:1em 0}img{max-width:100%}figcaption{font-size:0.9em;color:#555}code{font-size:0.9em}
+div.table{overflow-x:auto}"""  # a table wider than the page (Table 2 with every method) scrolls, not spills
 
 
 def to_html(blocks: list[Block]) -> str:
@@ -109,10 +110,10 @@ def to_html(blocks: list[Block]) -> str:
             out.append(f"<p>{_inline(b.text)}</p>")
         elif b.kind == "table":
             cls = ["" if not numeric else ' class="num"' for numeric in numeric_columns(b)]
-            out.append("<table>")
+            out.append('<div class="table"><table>')
             out.append("<tr>" + "".join(f"<th>{_inline(c)}</th>" for c in b.header) + "</tr>")
             out += ["<tr>" + "".join(f"<td{k}>{_inline(c)}</td>" for k, c in zip(cls, row)) + "</tr>" for row in b.rows]
-            out.append("</table>")
+            out.append("</table></div>")
         elif b.kind == "image":
             data = base64.b64encode(Path(b.path).read_bytes()).decode("ascii")
             out.append(
