@@ -29,8 +29,11 @@ $(STAMP): requirements.lock pyproject.toml
 repro: setup
 	$(BIN)/dvc repro
 
+# Two pytest-xdist workers, a test file each at a time (a module's fixtures are built once); the
+# tests that race processes on purpose run afterwards, alone.
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial"
+	$(BIN)/python -m pytest -q -m serial
 
 # ruff's lint and format check, configured in pyproject.toml.
 lint: setup

@@ -97,8 +97,8 @@ train:
   setup: configured
   lr: 0.001
   batch_size: 64
-  max_epochs: 16
-  patience: 16
+  max_epochs: 6
+  patience: 6
   threads: 2
   resume: true
   target: residual
@@ -126,7 +126,7 @@ paper_setup:
   train:
     lr: 0.001
     batch_size: 64
-    max_epochs: 12
+    max_epochs: 4
     patience: 4
     target: residual
     fresh_noise: false
@@ -146,7 +146,7 @@ mlflow:
 tune:
   fold: Trajectory1
   n_trials: 6
-  max_epochs: 8
+  max_epochs: 4
   storage: null
   study_name: st-beamsnet
   tpe_startup_trials: 10
@@ -184,7 +184,7 @@ tune:
     - 0.003
 simulate:
   n_missions: 9
-  duration_s: 400.0
+  duration_s: 320.0
   imu_rate_hz: 100.0
   dvl_rate_hz: 1.0
   dt_s: 0.05

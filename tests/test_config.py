@@ -13,8 +13,21 @@ def test_params_yaml_is_the_composition_of_conf():
 def test_profiles_change_what_they_claim():
     tiny = plain(compose(["profile=tiny"]))
     paper = plain(compose(["profile=paper"]))
+    default, full = plain(compose()), plain(compose(["profile=full"]))
     assert tiny["profile_name"] == "tiny" and tiny["simulate"]["n_missions"] == 3
-    assert len(tiny["split"]["test_missions"]) == tiny["simulate"]["n_missions"]
+    assert tiny["split"]["test_missions"] == ["Trajectory1", "Trajectory2"]  # the third only fits and validates
+    # full is the default run trained longer on missions as long as the real logs, nothing else.
+    assert (default["simulate"]["duration_s"], full["simulate"]["duration_s"]) == (320, 400)
+    assert (default["train"]["max_epochs"], full["train"]["max_epochs"]) == (6, 16)
+    assert (default["paper_setup"]["train"]["max_epochs"], full["paper_setup"]["train"]["max_epochs"]) == (4, 12)
+    epochs = {"max_epochs", "patience"}
+    for cfg in (default, full):
+        cfg.pop("profile_name")
+        cfg["simulate"].pop("duration_s")
+        for part in (cfg["train"], cfg["paper_setup"]["train"], cfg["tune"]):
+            for key in epochs & part.keys():
+                part.pop(key)
+    assert full == default
     assert paper["simulate"]["duration_s"] * paper["simulate"]["n_missions"] == pytest.approx(13887, abs=10)
     table1 = {"alpha": 2, "beta": 1, "gamma": 1, "D": 128, "h": 8, "ffe": 256, "b": 2, "k": 3}
     assert paper["paper_setup"]["model"] == {**table1, "dvl_gamma": 1, "integrals": False}
@@ -86,7 +99,7 @@ def test_every_dataclass_default_is_the_value_of_conf():
     from stbeamsnet.model.training import TrainConfig
     from stbeamsnet.tuning.settings import TuneConfig
 
-    cfg = compose()
+    cfg = compose(["~profile"])  # conf/config.yaml itself; a profile overrides some of it
     sections = {
         "simulate": SimConfig,
         "ingest": IngestConfig,

@@ -1,10 +1,12 @@
-"""A real trajectory whose DVL lost bottom lock for 20 s, end to end through `dvc exp run`: masked, never scored."""
+"""The real logs end to end through the documented `dvc exp run`, one trajectory's DVL having lost bottom lock
+for 20 s: masked, never scored, the raw logs untouched."""
 
 import json
 import shutil
 
 import pandas as pd
 import pytest
+import yaml
 
 from stbeamsnet.evaluation.forecasts import table_metrics
 from test_pipeline import REAL, dvc, make_project
@@ -14,58 +16,77 @@ pytestmark = [
     pytest.mark.skipif(not REAL.is_dir(), reason="the real Snapir logs (../shared/data/snapir-akit) are not here"),
 ]
 BLANK = range(100, 120)  # DVL rows (= epochs) 100 .. 119: 20 s at 1 Hz
+DROPPED = 6  # scheduled outage epochs (k mod 4 = 0) blank or with a blank past: 100, 104, ..., 120
 
 
-def test_a_dvl_dropout_is_masked_in_the_data_summary_and_excluded_from_the_metrics(tmp_path):
+def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp_path):
     raw = tmp_path / "real"
     raw.mkdir()
-    for k in (1, 2):  # links, not copies: the real logs stay where they are
+    for k in (1, 3):  # links, not copies: the real logs stay where they are
         (raw / f"Trajectory{k}").symlink_to(REAL / f"Trajectory{k}")
-    three = raw / "Trajectory3"
-    three.mkdir()
+    two = raw / "Trajectory2"  # a test mission of profile=tiny
+    two.mkdir()
     for kind in ("IMU", "GT"):
-        (three / f"{kind}_trajectory3.csv").symlink_to(REAL / "Trajectory3" / f"{kind}_trajectory3.csv")
-    real_dvl = REAL / "Trajectory3" / "DVL_trajectory3.csv"
-    before = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in (REAL / "Trajectory3").glob("*.csv")}
+        (two / f"{kind}_trajectory2.csv").symlink_to(REAL / "Trajectory2" / f"{kind}_trajectory2.csv")
+    real_dvl = REAL / "Trajectory2" / "DVL_trajectory2.csv"
+    before = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in REAL.glob("Trajectory[123]/*.csv")}
     lines = real_dvl.read_text().splitlines()
     for r in BLANK:  # what an RDI DVL reports without bottom lock: its -32768 mm/s sentinel, in m/s
         lines[r + 1] = lines[r + 1].split(",")[0] + ",-32.768,-32.768,-32.768"
-    (three / "DVL_trajectory3.csv").write_text("\n".join(lines) + "\n")
+    (two / "DVL_trajectory2.csv").write_text("\n".join(lines) + "\n")
     t_blank = {round(float(lines[r + 1].split(",")[0]), 6) for r in BLANK}
     t_after = round(float(lines[BLANK[-1] + 2].split(",")[0]), 6)  # epoch 120: its 3 past vectors are blank
 
     project = make_project(tmp_path / "project", [])
+    # README's command; -S recomposes params.yaml from conf/, so the profile is named with it.
     log = dvc(project, "exp", "run", "-S", "profile=tiny", "-S", f"data.raw_dir={raw}", "-S", "train.threads=1")
+    for stage in ("simulate", "ingest", "train@Trajectory2-42", "train_paper@Trajectory2-42", "evaluate", "tune"):
+        assert f"Running stage '{stage}'" in log
+    assert "Running stage 'report'" in log
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    assert params["profile_name"] == "tiny" and params["data"]["raw_dir"] == str(raw)
     assert (
         "ingest: invalid DVL epochs per mission, masked as outages: "
-        "Trajectory1 0; Trajectory2 0; Trajectory3 20 (sentinel 20)" in log
+        "Trajectory1 0; Trajectory2 20 (sentinel 20); Trajectory3 0" in log
     )
 
     summary = json.loads((project / "data/dataset/summary.json").read_text())
-    three_summary = summary["missions"][2]
-    assert three_summary["invalid_epochs"] == 20 and three_summary["invalid_by_check"]["sentinel"] == 20
-    assert three_summary["dropped_samples"] == 23 and three_summary["dropped_outage_epochs"] == 6
-    assert [m["invalid_epochs"] for m in summary["missions"][:2]] == [0, 0]
+    assert [m["mission"] for m in summary["missions"]] == ["Trajectory1", "Trajectory2", "Trajectory3"]
+    assert all(m["epochs"] == 399 for m in summary["missions"])
+    two_summary = summary["missions"][1]
+    assert two_summary["invalid_epochs"] == 20 and two_summary["invalid_by_check"]["sentinel"] == 20
+    assert two_summary["dropped_samples"] == 23 and two_summary["dropped_outage_epochs"] == DROPPED
+    assert [summary["missions"][k]["invalid_epochs"] for k in (0, 2)] == [0, 0]
 
     # The test mission's scored epochs: none blank, none whose past is blank; the metrics are those of them.
-    scored = pd.read_csv(project / "reports/predictions/Trajectory3.csv")
+    scored = pd.read_csv(project / "reports/predictions/Trajectory2.csv")
     assert not (set(scored["t_s"].round(6)) & (t_blank | {t_after}))
     clean = pd.read_csv(project / "reports/predictions/Trajectory1.csv")
-    assert len(scored) == len(clean) - 6  # the same 399-epoch length: 6 scheduled outage epochs dropped
+    assert len(scored) == len(clean) - DROPPED  # the same 399-epoch length, less the dropped outage epochs
     metrics = json.loads((project / "reports/metrics.json").read_text())
+    assert sorted(metrics["folds"]) == ["Trajectory1", "Trajectory2"]
+    # The clean real DVL is the target: MA's error on it is that of the real README's range and noise.
+    assert 0.03 < metrics["overall"]["ma"]["rmse"] < 0.3
     # The predictions file is the paper's protocol, to its CSV's 1e-6 m/s (the ensemble's mean is rounded twice).
     for method, values in table_metrics(scored).items():
-        assert metrics["paper_protocol"]["folds"]["Trajectory3"][method]["rmse"] == pytest.approx(
+        assert metrics["paper_protocol"]["folds"]["Trajectory2"][method]["rmse"] == pytest.approx(
             values["rmse"], rel=1e-6
         )
     # Every seed's forecasts under every noise draw, and its long outages, skip the blanked epochs too.
     for name in ("forecasts", "horizon"):
-        files = sorted((project / "reports" / name / "Trajectory3").glob("*.csv"))
+        files = sorted((project / "reports" / name / "Trajectory2").glob("*.csv"))
         assert len(files) == 3  # seeds 42 and 43, the paper setup's 42
         for f in files:
             assert not (set(pd.read_csv(f)["t_s"].round(6)) & t_blank), f
 
     report = (project / "reports/report.md").read_text()
-    assert "| Trajectory3 | 20 | sentinel 20 | 23 | 6 |" in report
     shutil.copy(project / "reports/report.md", tmp_path / "report.md")  # for a reader of a failed run
-    assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in (REAL / "Trajectory3").glob("*.csv")} == before
+    assert report.startswith(
+        f"# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, missions from {raw})\n"
+    )
+    assert f"{metrics['overall']['ma']['rmse']:.4f}" in report
+    assert f"| Trajectory2 | 20 | sentinel 20 | 23 | {DROPPED} |" in report
+    (name,) = dvc(project, "exp", "list", "--name-only").split()  # DVC recorded the one experiment
+    shown = dvc(project, "exp", "show", "--csv")
+    assert name in shown and str(raw) in shown
+    assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in REAL.glob("Trajectory[123]/*.csv")} == before

@@ -46,7 +46,7 @@ def test_a_joblib_sweep_runs_its_two_jobs_side_by_side_in_processes_of_their_own
 
 @pytest.mark.slow
 def test_queued_dvc_experiments_run_two_at_a_time(tmp_path):
-    # Runs the whole tiny pipeline twice (two experiments side by side), in a fresh git + DVC project.
+    # Two experiments side by side, each up to one training entry, in a fresh git + DVC project.
     from test_pipeline import dvc, make_project
 
     project = make_project(tmp_path / "project", ["profile=tiny"])
@@ -54,7 +54,7 @@ def test_queued_dvc_experiments_run_two_at_a_time(tmp_path):
     # -S composes params.yaml anew from conf/: without profile=tiny an experiment is the default profile.
     for b in (1, 2):
         settings = ["-S", "profile=tiny", "-S", f"model.b={b}", "-S", "train.threads=1", "-S", uri]
-        dvc(project, "exp", "run", "--queue", "-n", f"b{b}", *settings)
+        dvc(project, "exp", "run", "--queue", "-n", f"b{b}", *settings, "train@Trajectory1-42")
     dvc(project, "queue", "start", "-j", "2")
     deadline = time.monotonic() + 1200
     while "Running" in (status := dvc(project, "queue", "status")) or "Queued" in status:

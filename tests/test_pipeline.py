@@ -145,44 +145,7 @@ def test_mlflow_has_a_parent_with_one_child_per_fold_and_seed(tiny):
 REAL = ROOT.parent / "shared" / "data" / "snapir-akit"
 
 
-@pytest.mark.skipif(not REAL.is_dir(), reason="the real Snapir logs (../shared/data/snapir-akit) are not here")
-def test_real_logs_run_end_to_end_through_the_documented_dvc_exp_run(tmp_path):
-    raw = tmp_path / "real"
-    raw.mkdir()
-    for k in (1, 2, 3):  # links, not copies: the real logs stay where they are
-        (raw / f"Trajectory{k}").symlink_to(REAL / f"Trajectory{k}")
-    before = {p: p.stat().st_mtime_ns for p in raw.glob("*/*.csv")}
-    project = make_project(tmp_path / "project", [])
-    # README's command; -S recomposes params.yaml from conf/, so the profile is named with it.
-    log = dvc(project, "exp", "run", "-S", "profile=tiny", "-S", f"data.raw_dir={raw}")
-    for stage in (
-        "simulate",
-        "ingest",
-        "train@Trajectory3-42",
-        "train_paper@Trajectory3-42",
-        "evaluate",
-        "tune",
-        "report",
-    ):
-        assert f"Running stage '{stage}'" in log
-    params = yaml.safe_load((project / "params.yaml").read_text())
-    assert params["profile_name"] == "tiny" and params["data"]["raw_dir"] == str(raw)
-    summary = json.loads((project / "data/dataset/summary.json").read_text())
-    assert [m["mission"] for m in summary["missions"]] == ["Trajectory1", "Trajectory2", "Trajectory3"]
-    assert all(m["epochs"] == 399 for m in summary["missions"])
-    metrics = json.loads((project / "reports/metrics.json").read_text())
-    assert sorted(metrics["folds"]) == ["Trajectory1", "Trajectory2", "Trajectory3"]
-    # The clean real DVL is the target: MA's error on it is that of the real README's range and noise.
-    assert 0.03 < metrics["overall"]["ma"]["rmse"] < 0.3
-    report = (project / "reports/report.md").read_text()
-    assert report.startswith(
-        f"# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, missions from {raw})\n"
-    )
-    assert f"{metrics['overall']['ma']['rmse']:.4f}" in report
-    (name,) = dvc(project, "exp", "list", "--name-only").split()  # DVC recorded the one experiment
-    shown = dvc(project, "exp", "show", "--csv")
-    assert name in shown and str(raw) in shown
-    assert {p: p.stat().st_mtime_ns for p in raw.glob("*/*.csv")} == before  # raw logs untouched
+ENTRY = "train@Trajectory1-42"
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
@@ -193,7 +156,7 @@ def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tm
     output = tmp_path / "interrupted.log"
     with open(output, "w") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "dvc", "repro"],
+            [sys.executable, "-m", "dvc", "repro", ENTRY],
             cwd=project,
             env=env,
             start_new_session=True,
@@ -207,13 +170,15 @@ def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tm
     assert proc.poll() is None, output.read_text()[-3000:]
     os.killpg(proc.pid, sig)
     proc.wait(timeout=60)
-    assert proc.returncode != 0 and not (project / "reports" / "metrics.json").exists(), output.read_text()[-3000:]
-    status = dvc(project, "status")
-    assert "train@Trajectory1-42" in status  # DVC does not take the killed entry as done
-    log = dvc(project, "repro")
-    assert "Running stage 'train@Trajectory1-42'" in log
-    uninterrupted, _ = tiny
-    assert (project / "reports/metrics.json").read_text() == (uninterrupted / "reports/metrics.json").read_text()
+    done = [Path("reports/fold_metrics/Trajectory1/seed42.json"), Path("reports/forecasts/Trajectory1/seed42.csv")]
+    assert proc.returncode != 0 and not any((project / p).exists() for p in done), output.read_text()[-3000:]
+    status = dvc(project, "status", ENTRY)
+    assert ENTRY in status  # DVC does not take the killed entry as done
+    log = dvc(project, "repro", ENTRY)
+    assert f"Running stage '{ENTRY}'" in log
+    uninterrupted, _ = tiny  # the entry resumed from its last checkpoint ends as the uninterrupted one did
+    for p in done:
+        assert (project / p).read_text() == (uninterrupted / p).read_text()
 
 
 def test_hydra_multirun_sweeps_each_combination_without_touching_dvc_outs(tiny):

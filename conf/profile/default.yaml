@@ -1,3 +1,6 @@
 # @package _global_
-# What `dvc repro` runs: nine simulated 400 s missions, the Table 1 model, a short study.
+# What `dvc repro` runs, within 20 minutes on 2 cores: nine simulated missions of 320 s (the real
+# logs' are 400 s: profile=full), the configured model over 3 seeds, the paper setup, a short study.
 profile_name: default
+simulate:
+  duration_s: 320.0

@@ -4,8 +4,8 @@ profile_name: tiny
 simulate:
   n_missions: 3
   duration_s: 80.0
-split:
-  test_missions: [Trajectory1, Trajectory2, Trajectory3]
+split:                    # two folds: the third mission only trains and validates
+  test_missions: [Trajectory1, Trajectory2]
 model:
   D: 16
   h: 2

@@ -358,6 +358,7 @@ def new_storage(request, study_dir):
     return str(study_dir / ("study.log" if request.param == "journal" else "shared.db"))
 
 
+@pytest.mark.serial  # three workers racing for one storage: timed and load-sensitive, so alone on the machine
 def test_three_workers_started_at_once_on_a_new_storage_survive_one_killed_inside_a_trial(study_dir, new_storage):
     n_trials, workers = 5, 3
     barrier = str(study_dir / "go")

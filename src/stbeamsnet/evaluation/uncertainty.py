@@ -11,7 +11,6 @@ Newey-West (HAC) variance of that mean computed within each mission, whose epoch
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
 
 CI_LEVEL = 0.95
 
@@ -96,6 +95,8 @@ def diebold_mariano(
     variance = newey_west_variance(d, group, lags)
     if variance <= 0:
         return {"dm_stat": float("nan"), "dm_p": float("nan")}
+    from scipy import stats  # here, not at the top: every train entry imports this module, and scipy.stats costs ~1 s
+
     statistic = float(d.mean() / np.sqrt(variance))
     return {"dm_stat": statistic, "dm_p": float(2 * stats.norm.sf(abs(statistic)))}
 
