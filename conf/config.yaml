@@ -97,7 +97,7 @@ train:
   setup: configured       # configured: model.* and train.*; paper: paper_setup.* (the train_paper stages)
   lr: 0.001               # peak learning rate
   batch_size: 64
-  max_epochs: 6           # the one-cycle schedule's length: what fits the 20-minute default run (profile=full: 16)
+  max_epochs: 6           # the one-cycle schedule's length, cut for the 20-minute default run (profile=full: 16)
   patience: 6             # early stopping on the validation loss (= max_epochs: none; the best validation epoch is kept)
   threads: 2
   resume: true            # continue an interrupted fold from its last checkpoint
