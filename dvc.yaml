@@ -78,7 +78,7 @@ stages:
     matrix:
       fold: ${split.test_missions}
       seed: ${train.seeds}
-    cmd: python -m pipeline.train ${CFG} train.fold=${item.fold} train.seeds=[${item.seed}]
+    cmd: python -m pipeline.train ${CFG} train.fold=${item.fold} train.seed=${item.seed}
     deps:
       - ${paths.dataset}
       - ${paths.split}
@@ -109,6 +109,8 @@ stages:
       - train.schedule
       - train.mirror
       - train.val_draws
+      - train.seeds           # the first seed exports the onboard model (train.export)
+      - train.export
       - seed                  # the test noise draws
       - evaluate.noise_draws
       - dataset.train_on
@@ -117,7 +119,7 @@ stages:
       - horizon
       - train.threads         # the summation order, so the last bits
     outs:
-      - ${paths.models}/${item.fold}/seed${item.seed}:   # best.ckpt, last.ckpt, model.ts and model.onnx (the onboard exports)
+      - ${paths.models}/${item.fold}/seed${item.seed}:   # best.ckpt, last.ckpt; model.ts and model.onnx (the onboard exports, train.export)
           persist: true   # an interrupted entry resumes from its last checkpoint (train.resume)
       - ${paths.forecasts}/${item.fold}/seed${item.seed}.csv
       - ${paths.horizon}/${item.fold}/seed${item.seed}.csv
@@ -128,7 +130,7 @@ stages:
     matrix:
       fold: ${split.test_missions}
       seed: ${paper_setup.seeds}
-    cmd: python -m pipeline.train ${CFG} train.fold=${item.fold} train.seeds=[${item.seed}] train.setup=paper
+    cmd: python -m pipeline.train ${CFG} train.fold=${item.fold} train.seed=${item.seed} train.setup=paper
     deps:
       - ${paths.dataset}
       - ${paths.split}
@@ -148,6 +150,7 @@ stages:
     params:
       - paper_setup.model
       - paper_setup.train
+      - paper_setup.seeds     # the first seed exports, if paper_setup.train.export says so
       - seed                  # the test noise draws
       - evaluate.noise_draws
       - dataset.train_on
@@ -156,7 +159,7 @@ stages:
       - horizon
       - train.threads         # the summation order, so the last bits
     outs:
-      - ${paths.models}/${item.fold}/paper_seed${item.seed}:   # best.ckpt, last.ckpt, model.ts and model.onnx (the onboard exports)
+      - ${paths.models}/${item.fold}/paper_seed${item.seed}:   # best.ckpt, last.ckpt; model.ts and model.onnx (paper_setup.train.export)
           persist: true   # an interrupted entry resumes from its last checkpoint (train.resume)
       - ${paths.forecasts}/${item.fold}/paper_seed${item.seed}.csv
       - ${paths.horizon}/${item.fold}/paper_seed${item.seed}.csv

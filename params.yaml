@@ -94,6 +94,8 @@ train:
   - 42
   - 43
   - 44
+  seed: null
+  export: first
   setup: configured
   lr: 0.001
   batch_size: 64
@@ -136,6 +138,7 @@ paper_setup:
     schedule: constant
     mirror: false
     val_draws: 1
+    export: none
 evaluate:
   noise_draws: 5
   bootstrap: 2000

@@ -94,6 +94,8 @@ model:                    # Table 1's block layout, sized for the 20-minute budg
 train:
   fold: all               # a test mission, or all (Hydra sweeps); DVC runs one stage per fold x seed
   seeds: [42, 43, 44]     # a model per seed; st_beamsnet_ens is the mean of their forecasts
+  seed: null              # the one seed of seeds a process trains (each DVC entry's); null: every seed
+  export: first           # which seeds export the onboard model (model.ts, model.onnx, the MLflow model): first | every | none
   setup: configured       # configured: model.* and train.*; paper: paper_setup.* (the train_paper stages)
   lr: 0.001               # peak learning rate
   batch_size: 64
@@ -115,7 +117,7 @@ paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and p
   model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false}   # Table 1
   train: {lr: 0.001, batch_size: 64, max_epochs: 4, patience: 4, target: residual, fresh_noise: false,
           imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant, mirror: false,
-          val_draws: 1}
+          val_draws: 1, export: none}   # a reproduction row: the configured model is the one to fly
 
 evaluate:
   noise_draws: 5          # test DVL noise realisations per outage epoch; draw 0 is the dataset's (the paper's protocol)

@@ -1,6 +1,7 @@
 """The pipeline's stages, one module each: `python -m pipeline.<stage>` (dvc.yaml runs them)."""
 
 import atexit
+import gc
 import logging
 import os
 import signal
@@ -31,12 +32,16 @@ def _on_sigint(signum, frame):
     raise KeyboardInterrupt
 
 
-def _exit_interrupted() -> None:
+def _at_exit() -> None:
     if _interrupted:
         sys.stdout.flush()  # os._exit skips the interpreter's own flush
         sys.stderr.flush()
         os._exit(128 + signal.SIGINT)
+    # Registered before any library's handler, this runs after all of them. The interpreter's last
+    # garbage collection of torch's, Lightning's and MLflow's objects took 1.3 to 3.5 s of every stage
+    # process (36 train entries in the default run); frozen, they are left to the OS to free.
+    gc.freeze()
 
 
 signal.signal(signal.SIGINT, _on_sigint)
-atexit.register(_exit_interrupted)
+atexit.register(_at_exit)

@@ -4,8 +4,9 @@
 
 Run by DVC, an entry's outs go to their fixed paths. In a Hydra multirun they go to the job's own folder
 under outputs/multirun/, so a sweep never touches the DVC outs, and the job evaluates its own folds.
-Each fold x seed writes its network's and the baselines' forecasts under every test noise draw, its test
-mission's long-outage forecasts (horizon) and its onboard model, model.ts and model.onnx.
+Each fold x seed writes its network's and the baselines' forecasts under every test noise draw and its test
+mission's long-outage forecasts (horizon); the first seed of each fold (train.export) also writes its onboard
+model, model.ts and model.onnx.
 """
 
 from pathlib import Path
@@ -39,9 +40,13 @@ def main(cfg) -> None:
     train = to_dataclass(TrainConfig, cfg.train, "train")
     check_train(train)
     paper = train.setup == "paper"
-    if paper:  # the paper's model and training settings, on this run's folds and seeds
+    if paper:  # the paper's model, training settings and seeds, on this run's folds
         model = to_dataclass(ModelConfig, cfg.paper_setup.model, "paper_setup.model")
-        settings = {**OmegaConf.to_container(cfg.train, resolve=True), **cfg.paper_setup.train}
+        settings = {
+            **OmegaConf.to_container(cfg.train, resolve=True),
+            **cfg.paper_setup.train,
+            "seeds": list(cfg.paper_setup.seeds),
+        }
         train = to_dataclass(TrainConfig, settings, "paper_setup.train")
         check_train(train)
     else:
@@ -67,8 +72,9 @@ def main(cfg) -> None:
         dataset=Path(cfg.paths.dataset),
     )
     samples = load(Path(cfg.paths.dataset) / "samples.npz")
+    seeds = list(train.seeds) if train.seed is None else [train.seed]
     for name in names:
-        for seed in train.seeds:
+        for seed in seeds:
             run = FoldRun(
                 fold=folds[name],
                 seed=seed,
@@ -81,12 +87,12 @@ def main(cfg) -> None:
                 imu_len=train.imu_intervals * cfg.ingest.window,
                 train_on=cfg.dataset.train_on,
                 horizon_s=horizon.max_s,
+                export=train.export == "every" or (train.export == "first" and seed == train.seeds[0]),
             )
             outputs = FoldOutputs.under(root, cfg.paths, name, seed, train.setup)
             metrics = run_fold(samples, run, read_stats(Path(cfg.paths.split), name), outputs, track)
             print(f"train {name} seed {seed}: " + ", ".join(f"{m} rmse {v['rmse']:.4f}" for m, v in metrics.items()))
     if sweep and not paper:
-        seeds = list(train.seeds)
         evaluate(
             root / cfg.paths.forecasts,
             names,

@@ -29,6 +29,8 @@ def stage(name: str, *overrides: str) -> subprocess.CompletedProcess:
         ("train", ["model.foo=1"], "Key 'foo' is not in struct"),
         ("train", ["model.D=abc"], "model.D: expected int, got 'abc'"),
         ("train", ["train.fold=Trajectory99"], "train.fold: Trajectory99 is not in split.test_missions"),
+        ("train", ["train.seed=7"], "train.seed must be one of the seeds ([42, 43, 44]), got 7"),
+        ("train", ["train.export=last"], "train.export must be one of first, every, none, got 'last'"),
         ("train", ["mlflow.tracking_uri=http://127.0.0.1:9"], "mlflow.tracking_uri: http://127.0.0.1:9 is unreachable"),
         (
             "train",

@@ -97,7 +97,9 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
         assert abs(len(table) - samples_per_mission) <= 1
         for name in [f"seed{s}" for s in seeds] + [f"paper_seed{s}" for s in paper_seeds]:
             assert (project / "models" / fold / name / "best.ckpt").exists()
-            assert (project / "models" / fold / name / "model.ts").exists()
+            exported = name == f"seed{seeds[0]}"  # train.export: first; the paper setup's: none
+            for file in ("model.ts", "model.onnx"):
+                assert (project / "models" / fold / name / file).exists() == exported, (fold, name, file)
             drawn = pd.read_csv(project / "reports/forecasts" / fold / f"{name}.csv")
             assert sorted(set(drawn["draw"])) == list(range(params["evaluate"]["noise_draws"]))
             assert len(drawn) == len(table) * params["evaluate"]["noise_draws"]
@@ -134,7 +136,17 @@ def test_mlflow_has_a_parent_with_one_child_per_fold_and_seed(tiny):
             "and r.value = 'child'"
         ).fetchall()
         epochs = db.execute("select count(*) from metrics where key = 'val_loss'").fetchone()[0]
+        registered = db.execute(  # the versions registered by the pipeline parent's children
+            "select f.value, s.value, m.value from model_versions v "
+            "join model_version_tags f on f.name = v.name and f.version = v.version and f.key = 'fold' "
+            "join model_version_tags s on s.name = v.name and s.version = v.version and s.key = 'seed' "
+            "join model_version_tags m on m.name = v.name and m.version = v.version and m.key = 'method' "
+            "join tags p on p.run_uuid = v.run_id and p.key = 'mlflow.parentRunId' "
+            "join tags r on r.run_uuid = p.value and r.key = 'stbeamsnet.role' and r.value = 'parent'"
+        ).fetchall()
     assert len(parents) == 1
+    first = str(params["train"]["seeds"][0])  # only the first seed of each fold exports (train.export)
+    assert sorted(registered) == [(fold, first, "st_beamsnet") for fold in sorted(params["split"]["test_missions"])]
     entries = len(params["split"]["test_missions"]) * (
         len(params["train"]["seeds"]) + len(params["paper_setup"]["seeds"])
     )

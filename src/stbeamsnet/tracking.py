@@ -227,7 +227,7 @@ def experiment_id(mlflow_client, name: str) -> str:
 def parent_key(params: dict) -> str:
     """Return the key that groups the folds, seeds and setups of one pipeline execution."""
     rest = {k: v for k, v in params.items() if k != "train"}
-    rest["train"] = {k: v for k, v in params.get("train", {}).items() if k not in ("fold", "seeds", "setup")}
+    rest["train"] = {k: v for k, v in params.get("train", {}).items() if k not in ("fold", "seeds", "seed", "setup")}
     # The commit without '+dirty': files edited while the folds run must not split the execution.
     text = json.dumps(rest, sort_keys=True) + git_commit().split("+")[0]
     return hashlib.sha256(text.encode()).hexdigest()[:16]

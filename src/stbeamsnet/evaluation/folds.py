@@ -1,14 +1,16 @@
 """The train stage's fold x seed: train ST-BeamsNet, forecast the test mission's outages with every method.
 
 The forecasts cover every test noise draw. The fold also forecasts the test mission under long outages
-(the horizon evaluation) and exports its model for onboard use (model.export: model.ts and model.onnx).
+(the horizon evaluation) and, where FoldRun.export says so (train.export: the first seed of each fold by
+default), exports its model for onboard use (model.export: model.ts and model.onnx).
 Used by the DVC train stage (outs at fixed paths) and by Hydra sweeps (outs in the sweep's folder).
 
-Tracked, the child run also gets the dataset as its input, the model as an MLflow model (a pyfunc around
-model.onnx, model/serving.py) registered under the experiment's name with its fold, seed and method as
-tags, and the alias `best` (`best_paper` for the paper's setup) moves to the version with the lowest
-validation speed RMSE [m/s] among this configuration's folds and seeds. Validation, not test: the test
-mission must choose nothing; RMSE in m/s, not the loss, which each fold normalises by its own spread.
+Tracked, the child run also gets the dataset as its input and, when exported, the model as an MLflow
+model (a pyfunc around model.onnx, model/serving.py) registered under the experiment's name with its fold,
+seed and method as tags; the alias `best` (`best_paper` for the paper's setup) moves to the version with
+the lowest validation speed RMSE [m/s] among this configuration's exported folds and seeds. Validation,
+not test: the test mission must choose nothing; RMSE in m/s, not the loss, which each fold normalises by
+its own spread.
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ class FoldRun:
     imu_len: int  # IMU samples the network sees (train.imu_intervals DVL intervals)
     train_on: str = "all"
     horizon_s: int = 30
+    export: bool = True  # write model.ts and model.onnx and register the MLflow model (train.export)
 
 
 @dataclass(frozen=True)
@@ -157,11 +160,15 @@ def run_fold(
             with atomic_file(outputs.horizon) as f:
                 long.to_csv(f, index=False, float_format="%.6f")
             curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
-        meta = {"fold": fold.name, "fit_missions": list(fold.fit), "seed": run.seed, "method": run.method}
-        ranges = input_ranges(train_s["imu"], train_s["dvl_past"])
-        export_torchscript(module, outputs.model_dir / "model.ts", meta, ranges=ranges)
-        onnx_path = export_onnx(module, outputs.model_dir / "model.onnx", meta, ranges=ranges)
-        checks = export_checks(module, onnx_path, val_s, test_s)
+        val_v = forecast(module, val_s["imu"], val_s["dvl_past"])
+        checks = {"val.rmse_mps": speed_metrics(val_s["target"], val_v)["rmse"]}  # picks the best version
+        onnx_path = None
+        if run.export:
+            meta = {"fold": fold.name, "fit_missions": list(fold.fit), "seed": run.seed, "method": run.method}
+            ranges = input_ranges(train_s["imu"], train_s["dvl_past"])
+            export_torchscript(module, outputs.model_dir / "model.ts", meta, ranges=ranges)
+            onnx_path = export_onnx(module, outputs.model_dir / "model.onnx", meta, ranges=ranges)
+            checks.update(export_checks(module, onnx_path, test_s))
     if track is not None:
         from stbeamsnet.plots import forecast_figure
 
@@ -175,22 +182,22 @@ def run_fold(
             (outputs.forecasts, None),
             (figure, None),
             (outputs.model_dir / "best.ckpt", None),
-            (outputs.model_dir / "model.ts", None),
+            (outputs.model_dir / "model.ts" if run.export else None, None),
             (onnx_path, None),
             (outputs.horizon, "horizon"),  # named like the forecasts: a folder of its own
         ):
             if path is not None and path.exists():
                 mlflow_client.log_artifact(run_id, str(path), folder)
         figure.unlink(missing_ok=True)
-        register_model(mlflow_client, track, run_id, run, onnx_path, test_s, checks["val.rmse_mps"])
+        if run.export:
+            register_model(mlflow_client, track, run_id, run, onnx_path, test_s, checks["val.rmse_mps"])
         mlflow_client.set_terminated(run_id)
     return metrics
 
 
-def export_checks(module, onnx_path: Path, val: dict, test: dict) -> dict[str, float]:
-    """Return the validation speed RMSE [m/s] (what picks the best version), the largest difference [m/s] between
-    the ONNX file's forecasts (ONNX Runtime) of the test samples and the module's (MA where the file's input
-    check flags a row), and the share of test rows flagged."""
+def export_checks(module, onnx_path: Path, test: dict) -> dict[str, float]:
+    """Return the largest difference [m/s] between the ONNX file's forecasts (ONNX Runtime) of the test samples
+    and the module's (MA where the file's input check flags a row), and the share of test rows flagged."""
     from stbeamsnet.model.runtime import OnnxForecast
 
     onnx = OnnxForecast(onnx_path, threads=1)
@@ -204,7 +211,6 @@ def export_checks(module, onnx_path: Path, val: dict, test: dict) -> dict[str, f
         flagged[:, None], test["dvl_past"].mean(axis=1), forecast(module, test["imu"], test["dvl_past"])
     )
     return {
-        "val.rmse_mps": speed_metrics(val["target"], forecast(module, val["imu"], val["dvl_past"]))["rmse"],
         "export.onnx_max_abs_diff_mps": float(np.abs(on_file - expected).max()) if len(expected) else 0.0,
         "export.flagged_share": float(flagged.mean()) if len(flagged) else 0.0,
     }

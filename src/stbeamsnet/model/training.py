@@ -42,12 +42,17 @@ FUSED = True
 
 OPTIMIZERS = ("adam", "adamw")
 SCHEDULES = ("constant", "onecycle", "cosine")
+# Which seeds write model.ts and model.onnx and register the MLflow model. The ONNX export alone took
+# 5.5 to 7.5 s of a 25 s entry; one onboard model per fold is what a vehicle or a server takes.
+EXPORTS = ("first", "every", "none")
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     fold: str = "all"  # a test mission, or all
     seeds: tuple[int, ...] = (42, 43, 44)  # one model per seed; their mean forecast is the ensemble
+    seed: int | None = None  # the one seed of seeds this process trains (a DVC entry's); None: every seed
+    export: str = "first"  # which seeds export the onboard model: first | every | none
     setup: str = "configured"  # configured: model.* and train.*; paper: paper_setup.* (the paper's row)
     lr: float = 1e-3  # peak learning rate
     batch_size: int = 64
@@ -75,6 +80,10 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"train.setup must be 'configured' or 'paper', got {cfg.setup!r}")
     if not cfg.seeds or len(set(cfg.seeds)) != len(cfg.seeds):
         raise ConfigError(f"train.seeds must be a list of distinct seeds, got {list(cfg.seeds)}")
+    if cfg.seed is not None and cfg.seed not in cfg.seeds:
+        raise ConfigError(f"train.seed must be one of the seeds ({list(cfg.seeds)}), got {cfg.seed}")
+    if cfg.export not in EXPORTS:
+        raise ConfigError(f"train.export must be one of {', '.join(EXPORTS)}, got {cfg.export!r}")
     for key in ("batch_size", "max_epochs", "patience", "threads", "imu_intervals", "val_draws"):
         if getattr(cfg, key) < 1:
             raise ConfigError(f"train.{key} must be >= 1, got {getattr(cfg, key)}")
