@@ -99,8 +99,8 @@ train:
   setup: configured
   lr: 0.001
   batch_size: 64
-  max_epochs: 6
-  patience: 6
+  max_epochs: 5
+  patience: 5
   threads: 2
   resume: true
   target: residual
@@ -128,8 +128,8 @@ paper_setup:
   train:
     lr: 0.001
     batch_size: 64
-    max_epochs: 4
-    patience: 4
+    max_epochs: 3
+    patience: 3
     target: residual
     fresh_noise: false
     imu_intervals: 1
@@ -149,7 +149,7 @@ mlflow:
 tune:
   fold: Trajectory1
   n_trials: 6
-  max_epochs: 4
+  max_epochs: 3
   storage: null
   study_name: st-beamsnet
   tpe_startup_trials: 10

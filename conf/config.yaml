@@ -99,8 +99,8 @@ train:
   setup: configured       # configured: model.* and train.*; paper: paper_setup.* (the train_paper stages)
   lr: 0.001               # peak learning rate
   batch_size: 64
-  max_epochs: 6           # the one-cycle schedule's length, cut for the 20-minute default run (profile=full: 16)
-  patience: 6             # early stopping on the validation loss (= max_epochs: none; the best validation epoch is kept)
+  max_epochs: 5           # the one-cycle schedule's length, cut for the 20-minute default run (profile=full: 16)
+  patience: 5             # early stopping on the validation loss (= max_epochs: none; the best validation epoch is kept)
   threads: 2
   resume: true            # continue an interrupted fold from its last checkpoint
   target: residual        # what the network regresses: residual (v - MA of the past) or velocity
@@ -115,7 +115,7 @@ train:
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
   seeds: [42]
   model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false}   # Table 1
-  train: {lr: 0.001, batch_size: 64, max_epochs: 4, patience: 4, target: residual, fresh_noise: false,
+  train: {lr: 0.001, batch_size: 64, max_epochs: 3, patience: 3, target: residual, fresh_noise: false,
           imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant, mirror: false,
           val_draws: 1, export: none}   # a reproduction row: the configured model is the one to fly
 
@@ -131,7 +131,7 @@ mlflow:
 tune:                     # docs/tuning.md
   fold: Trajectory1       # tune inside this fold's training missions (fit + validation); its test mission scores once
   n_trials: 6             # complete or pruned trials the study holds in total; raising it continues the study
-  max_epochs: 4           # per trial (patience and batch size from train.*)
+  max_epochs: 3           # per trial (patience and batch size from train.*)
   storage: null           # null: ${paths.tuning}/study.db; a *.log path: journal file; or an Optuna URL (postgresql+psycopg://...)
   study_name: st-beamsnet # prefix; the rest is fold + hash of what decides a trial (space, data, settings)
   tpe_startup_trials: 10  # random trials before TPE models the results

@@ -18,8 +18,8 @@ def test_profiles_change_what_they_claim():
     assert tiny["split"]["test_missions"] == ["Trajectory1", "Trajectory2"]  # the third only fits and validates
     # full is the default run trained longer on missions as long as the real logs, nothing else.
     assert (default["simulate"]["duration_s"], full["simulate"]["duration_s"]) == (320, 400)
-    assert (default["train"]["max_epochs"], full["train"]["max_epochs"]) == (6, 16)
-    assert (default["paper_setup"]["train"]["max_epochs"], full["paper_setup"]["train"]["max_epochs"]) == (4, 12)
+    assert (default["train"]["max_epochs"], full["train"]["max_epochs"]) == (5, 16)
+    assert (default["paper_setup"]["train"]["max_epochs"], full["paper_setup"]["train"]["max_epochs"]) == (3, 12)
     epochs = {"max_epochs", "patience"}
     for cfg in (default, full):
         cfg.pop("profile_name")

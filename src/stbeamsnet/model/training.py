@@ -56,8 +56,8 @@ class TrainConfig:
     setup: str = "configured"  # configured: model.* and train.*; paper: paper_setup.* (the paper's row)
     lr: float = 1e-3  # peak learning rate
     batch_size: int = 64
-    max_epochs: int = 6
-    patience: int = 6  # epochs without a better validation loss before stopping
+    max_epochs: int = 5
+    patience: int = 5  # epochs without a better validation loss before stopping
     threads: int = 2  # torch intra-op threads (CPU)
     resume: bool = True  # continue an interrupted fold from its last checkpoint
     target: str = "residual"  # residual: v - MA(past) normalised; velocity: v normalised

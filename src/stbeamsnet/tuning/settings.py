@@ -17,7 +17,7 @@ from stbeamsnet.tuning.space import SpaceConfig
 class TuneConfig:
     fold: str = "Trajectory1"  # tune inside this fold's training missions
     n_trials: int = 6  # complete or pruned trials the study holds in total
-    max_epochs: int = 4  # per trial; patience and batch size come from train.*
+    max_epochs: int = 3  # per trial; patience and batch size come from train.*
     storage: str | None = None  # null: <paths.tuning>/study.db; a *.log path: journal file; a URL
     study_name: str = "st-beamsnet"  # prefix; the rest of the name is the hash of what decides results
     tpe_startup_trials: int = 10  # random trials before TPE models the results
