@@ -109,7 +109,7 @@ stages:
       - train.schedule
       - train.mirror
       - train.val_draws
-      - train.seeds           # the first seed exports the onboard model (train.export)
+      - train.seeds.0         # the first seed exports the onboard model (train.export); a seed added reruns no entry
       - train.export
       - seed                  # the test noise draws
       - evaluate.noise_draws
@@ -150,7 +150,7 @@ stages:
     params:
       - paper_setup.model
       - paper_setup.train
-      - paper_setup.seeds     # the first seed exports, if paper_setup.train.export says so
+      - paper_setup.seeds.0   # the first seed exports, if paper_setup.train.export says so
       - seed                  # the test noise draws
       - evaluate.noise_draws
       - dataset.train_on
@@ -204,7 +204,7 @@ stages:
     deps:
       - ${paths.dataset}
       - ${paths.split}
-      - ${paths.fold_metrics}/${tune.fold}   # the configured model of the first seed and MA, to compare
+      - ${paths.fold_metrics}/${tune.fold}/seed${train.seeds[0]}.json   # the configured model of the first seed and MA, to compare
       - pipeline/tune.py
       - src/stbeamsnet/tuning
       - src/stbeamsnet/data
@@ -223,7 +223,7 @@ stages:
       - seed
       - tune
       - model
-      - train.seeds
+      - train.seeds.0         # trials train with the first seed
       - train.lr
       - train.batch_size
       - train.max_epochs

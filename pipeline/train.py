@@ -26,7 +26,7 @@ from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_ho
 from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, Tracking, run_fold
 from stbeamsnet.evaluation.horizon import HorizonConfig, check_horizon
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig, check_train
+from stbeamsnet.model.training import TrainConfig, check_train, exports
 from stbeamsnet.names import MODEL, PAPER
 
 
@@ -87,7 +87,7 @@ def main(cfg) -> None:
                 imu_len=train.imu_intervals * cfg.ingest.window,
                 train_on=cfg.dataset.train_on,
                 horizon_s=horizon.max_s,
-                export=train.export == "every" or (train.export == "first" and seed == train.seeds[0]),
+                export=exports(train, seed),
             )
             outputs = FoldOutputs.under(root, cfg.paths, name, seed, train.setup)
             metrics = run_fold(samples, run, read_stats(Path(cfg.paths.split), name), outputs, track)

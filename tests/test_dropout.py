@@ -39,7 +39,13 @@ def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp
 
     project = make_project(tmp_path / "project", [])
     # README's command; -S recomposes params.yaml from conf/, so the profile is named with it.
-    log = dvc(project, "exp", "run", "-S", "profile=tiny", "-S", f"data.raw_dir={raw}", "-S", "train.threads=1")
+    # One training seed: the masking is the same for every seed, and each seed is an entry per fold.
+    log = dvc(
+        project,
+        "exp",
+        "run",
+        *("-S", "profile=tiny", "-S", f"data.raw_dir={raw}", "-S", "train.threads=1", "-S", "train.seeds=[42]"),
+    )
     for stage in ("simulate", "ingest", "train@Trajectory2-42", "train_paper@Trajectory2-42", "evaluate", "tune"):
         assert f"Running stage '{stage}'" in log
     assert "Running stage 'report'" in log
@@ -75,7 +81,7 @@ def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp
     # Every seed's forecasts under every noise draw, and its long outages, skip the blanked epochs too.
     for name in ("forecasts", "horizon"):
         files = sorted((project / "reports" / name / "Trajectory2").glob("*.csv"))
-        assert len(files) == 3  # seeds 42 and 43, the paper setup's 42
+        assert len(files) == 2  # seed 42, the paper setup's 42
         for f in files:
             assert not (set(pd.read_csv(f)["t_s"].round(6)) & t_blank), f
 

@@ -115,6 +115,27 @@ def test_second_repro_does_nothing(tiny):
     assert "Running stage" not in log
 
 
+def test_an_added_seed_adds_its_own_entries_and_leaves_the_trained_ones_alone(tiny):
+    project, _ = tiny
+    text = (project / "params.yaml").read_text()
+    params = yaml.safe_load(text)
+    folds, seeds, paper_seeds = (
+        params["split"]["test_missions"],
+        params["train"]["seeds"],
+        params["paper_setup"]["seeds"],
+    )
+    params["train"]["seeds"] = [*seeds, 7]
+    params["paper_setup"]["seeds"] = [*paper_seeds, 7]
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    try:
+        status = dvc(project, "status")
+    finally:
+        (project / "params.yaml").write_text(text)
+    stale = {line[:-1] for line in status.splitlines() if line.startswith("train") and line.endswith(":")}
+    assert stale == {f"{stage}@{f}-7" for f in folds for stage in ("train", "train_paper")}
+    assert "evaluate:" in status  # the ensemble and the verdict take the new seed in
+
+
 def test_noise_change_reruns_dataset_and_split_only(tiny):
     project, _ = tiny
     params = yaml.safe_load((project / "params.yaml").read_text())

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import lightning as L
 import numpy as np
 import pytest
@@ -8,7 +10,7 @@ from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
 from stbeamsnet.data.samples import concat
 from stbeamsnet.data.split import fit_stats
 from stbeamsnet.model.network import ModelConfig, integrals
-from stbeamsnet.model.training import TrainConfig, WindowsDataModule, fit, forecast, load_module
+from stbeamsnet.model.training import TrainConfig, WindowsDataModule, exports, fit, forecast, load_module
 from tables import mission_table
 
 TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False)
@@ -230,3 +232,10 @@ def test_validation_under_several_noise_draws_keeps_the_datasets_draw_first(monk
     np.testing.assert_array_equal(seen["val"]["dvl_past"][:n], VAL["dvl_past"])
     assert not np.allclose(seen["val"]["dvl_past"][n : 2 * n], VAL["dvl_past"])
     np.testing.assert_array_equal(seen["val"]["target"][2 * n :], VAL["target"])  # the truth stays the truth
+
+
+def test_only_the_seeds_that_train_export_names_write_the_onboard_model():
+    cfg = TrainConfig(seeds=(7, 42, 43))
+    assert [exports(cfg, s) for s in (7, 42, 43)] == [True, False, False]  # the first listed, not the smallest
+    assert [exports(replace(cfg, export="every"), s) for s in (7, 42, 43)] == [True, True, True]
+    assert [exports(replace(cfg, export="none"), s) for s in (7, 42, 43)] == [False, False, False]

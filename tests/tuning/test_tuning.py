@@ -105,7 +105,8 @@ def worker_main(args: str) -> None:
     """Run trials of the test study in a separate process (the SIGKILL and two-worker tests start this)."""
     a = json.loads(args)
     objective, _ = make_objective(make_samples(), max_epochs=a["max_epochs"])
-    tune = TuneConfig(n_trials=a["n_trials"], max_epochs=a["max_epochs"], space=SPACE, **NO_PRUNING)
+    no_pruning = {**NO_PRUNING, "heartbeat_s": a.get("heartbeat_s", 1)}
+    tune = TuneConfig(n_trials=a["n_trials"], max_epochs=a["max_epochs"], space=SPACE, **no_pruning)
     if a.get("barrier"):  # open the storage (maybe not there yet) and run trials with the others at once
         Path(a["barrier"] + f".ready{os.getpid()}").touch()
         while not Path(a["barrier"]).exists():
@@ -347,7 +348,7 @@ def test_a_killed_study_resumes_keeps_completed_trials_and_retries_the_running_o
     assert runs[killed]["state"] == "failed" and runs[killed]["status"] == "FAILED"
     assert runs[retry[0].number]["steps"] == list(range(20))
     table = trials_table(study)
-    assert table["note"][killed] == f"its process died; retried as trial {retry[0].number}"
+    assert table["note"][killed] == f"its heartbeat stopped; retried as trial {retry[0].number}"
 
 
 @pytest.fixture(params=["sqlite", "journal", "postgresql"])
@@ -362,8 +363,11 @@ def new_storage(request, study_dir):
 def test_three_workers_started_at_once_on_a_new_storage_survive_one_killed_inside_a_trial(study_dir, new_storage):
     n_trials, workers = 5, 3
     barrier = str(study_dir / "go")
+    # A 3 s heartbeat: three trainings on two cores can starve a beat for 2 s (a late beat costs a retry).
     procs = [
-        start_worker(study_dir, n_trials=n_trials, max_epochs=12, wait=True, storage=new_storage, barrier=barrier)
+        start_worker(
+            study_dir, n_trials=n_trials, max_epochs=12, wait=True, storage=new_storage, barrier=barrier, heartbeat_s=3
+        )
         for _ in range(workers)
     ]
     deadline = time.monotonic() + 120
@@ -395,13 +399,47 @@ def test_three_workers_started_at_once_on_a_new_storage_survive_one_killed_insid
     states = [t.state for t in trials]
     print(f"\n{new_storage.split('/')[-1]}: {trial_counts(study)}, states {[(t.number, t.state.name) for t in trials]}")
     assert n_trials <= counted(study) <= n_trials + workers - 1
-    assert states.count(TrialState.FAIL) == 1 and trials[killed.number].state == TrialState.FAIL
+    assert trials[killed.number].state == TrialState.FAIL
     assert not {TrialState.RUNNING, TrialState.WAITING} & set(states)
-    retry = [t for t in trials if t.system_attrs.get("failed_trial") == killed.number]
-    assert len(retry) == 1 and retry[0].state in COUNTED and retry[0].params == killed.params
+    for failed in (t for t in trials if t.state == TrialState.FAIL):  # the killed one, and any with a late beat
+        retry = [t for t in trials if t.system_attrs.get("failed_trial") == failed.number]
+        assert len(retry) == 1 and retry[0].state in COUNTED and retry[0].params == failed.params
     assert all(trials[n].state == t.state and trials[n].value == t.value for n, t in before.items())
     assert len({t.user_attrs["process"] for t in trials}) == workers, "every worker ran trials"
     assert sorted(children(study_dir)) == [t.number for t in trials]  # one MLflow run per trial: none ran twice
+
+
+@pytest.mark.parametrize("kind", ["sqlite", "journal"])
+def test_a_stalled_worker_whose_trial_another_process_failed_goes_on_and_the_retry_takes_its_place(study_dir, kind):
+    storage = str(study_dir / ("study.log" if kind == "journal" else "study.db"))
+    objective, _ = make_objective(make_samples(), max_epochs=20)
+    tune = TuneConfig(n_trials=1, max_epochs=20, space=SPACE, **NO_PRUNING)
+    worker = start_worker(study_dir, n_trials=1, max_epochs=20, wait=True, storage=storage)
+    store, study, _ = open_all(study_dir, tune, objective, storage)
+    deadline = time.monotonic() + 90
+    while True:  # stall the worker inside its first trial, as an overloaded machine would
+        assert worker.poll() is None and time.monotonic() < deadline, worker.stdout.read() if worker.poll() else ""
+        running = [t for t in study.get_trials() if t.state == TrialState.RUNNING and t.intermediate_values]
+        if running:
+            break
+        time.sleep(0.05)
+    os.kill(worker.pid, signal.SIGSTOP)
+    time.sleep(2.5)  # past the 2 s grace of a 1 s heartbeat
+    optuna.storages.fail_stale_trials(study)  # what any other process of the study does before each trial
+    stalled = study.get_trials()[running[0].number]
+    assert stalled.state == TrialState.FAIL and [t.state for t in study.get_trials()][-1] == TrialState.WAITING
+    os.kill(worker.pid, signal.SIGCONT)
+    out, _ = worker.communicate(timeout=120)
+    assert worker.returncode == 0, out[-3000:]
+    assert f"tune: trial {stalled.number} was failed by another process" in out
+    assert "Traceback" not in out, out[-3000:]  # neither the heartbeat thread nor the trial
+    trials = study.get_trials()
+    assert counted(study) == 1 and [t.state for t in trials].count(TrialState.FAIL) == 1
+    retry = [t for t in trials if t.system_attrs.get("failed_trial") == stalled.number]
+    assert len(retry) == 1 and retry[0].state == TrialState.COMPLETE and retry[0].params == stalled.params
+    runs = children(study_dir)
+    assert sorted(runs) == [t.number for t in trials]
+    assert runs[stalled.number]["status"] == "FAILED" and runs[retry[0].number]["state"] == "complete"
 
 
 # --- the stage -------------------------------------------------------------------------------------

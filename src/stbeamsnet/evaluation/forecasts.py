@@ -18,12 +18,14 @@ from stbeamsnet.data.dataset import draw_rng
 from stbeamsnet.evaluation.baselines import BASELINES, Forecaster
 from stbeamsnet.evaluation.horizon import long_outages, oracle, outage_steps, recursive_forecast
 from stbeamsnet.evaluation.metrics import speed_metrics
-from stbeamsnet.model.training import forecast
 from stbeamsnet.names import MODEL, ORACLE, columns, methods_of, true_columns
 
 
 def network(module) -> Forecaster:
     """Return the trained module as a forecaster."""
+    # Imported here: the evaluate stage uses this module's scoring only, and Lightning's import is 4 s of it.
+    from stbeamsnet.model.training import forecast
+
     return lambda batch: forecast(module, batch["imu"], batch["dvl_past"])
 
 

@@ -91,6 +91,11 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"train.lr must be > 0 and train.weight_decay >= 0, got {cfg.lr} and {cfg.weight_decay}")
 
 
+def exports(cfg: TrainConfig, seed: int) -> bool:
+    """Return True if the model of `seed` writes the onboard exports: every seed, the first of seeds, or none."""
+    return cfg.export == "every" or (cfg.export == "first" and seed == cfg.seeds[0])
+
+
 def integral_stats(imu: np.ndarray, stats: dict) -> dict[str, list[float]]:
     """Return imu_mean and imu_std (12,): the given ones of the 6 channels, then those of their integrals."""
     values = integrals(torch.from_numpy(np.ascontiguousarray(imu, dtype=np.float32))).double().numpy()

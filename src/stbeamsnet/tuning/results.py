@@ -51,7 +51,7 @@ def trials_table(study: optuna.Study) -> pd.DataFrame:
     for t in trials:
         note = ""
         if t.number in retried_as:
-            note = f"its process died; retried as trial {retried_as[t.number]}"
+            note = f"its heartbeat stopped; retried as trial {retried_as[t.number]}"
         elif "failed_trial" in t.system_attrs:
             note = f"retry of trial {t.system_attrs['failed_trial']}"
         params = t.user_attrs.get(PARAMS, {})

@@ -21,6 +21,7 @@ from datetime import datetime
 from pathlib import Path
 
 import optuna
+from optuna.exceptions import UpdateFinishedTrialError
 from optuna.storages import JournalStorage, RetryHeartbeatStaleTrialCallback
 from optuna.storages._heartbeat import BaseHeartbeat  # not exported by optuna.storages
 from optuna.trial import TrialState
@@ -61,7 +62,10 @@ class HeartbeatJournal(JournalStorage, BaseHeartbeat):
             self.retry = RetryHeartbeatStaleTrialCallback()
 
     def record_heartbeat(self, trial_id: int) -> None:
-        self.set_trial_system_attr(trial_id, BEAT, time.time())
+        try:
+            self.set_trial_system_attr(trial_id, BEAT, time.time())
+        except UpdateFinishedTrialError:  # another process failed the trial meanwhile: run_trials handles it
+            pass
 
     def _get_stale_trial_ids(self, study_id: int) -> list[int]:
         now = time.time()

@@ -7,11 +7,14 @@ places are taken (by complete, pruned, running or queued trials; a failed one gi
 retry). Two things here are the project's own, because Optuna lacks them: a sampler seeded per trial
 number (Optuna seeds one per process, so a draw would depend on which process asked for it), and the
 main process's wait for the trials that other processes are still running, so that it writes the
-stage's outputs only once the study is whole.
+stage's outputs only once the study is whole. And a process whose trial another process failed (its
+heartbeat came late: a stalled or overloaded machine) leaves that trial to its retry and goes on,
+where Optuna's `Study.optimize` would stop with "Cannot tell a FAIL trial".
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import socket
@@ -21,6 +24,7 @@ from dataclasses import replace
 import lightning as L
 import numpy as np
 import optuna
+from optuna.exceptions import UpdateFinishedTrialError
 from optuna.storages import RetryHeartbeatStaleTrialCallback, fail_stale_trials
 from optuna.study import MaxTrialsCallback
 from optuna.trial import TrialState
@@ -55,6 +59,22 @@ def retried(trials) -> set[int]:
     return {n for t in trials for n in t.system_attrs.get("retry_history", [])}
 
 
+class TakenOver(Exception):
+    """Another process failed this process's trial, finding its heartbeat late, and queued its retry."""
+
+
+class NoTakenOverTraceback(logging.Filter):
+    """Keeps Optuna's line on a taken-over trial, without the traceback: nothing failed in this process."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.exc_info and isinstance(record.exc_info[1], TakenOver):
+            record.exc_info, record.exc_text = None, None
+        return True
+
+
+logging.getLogger("optuna.study._optimize").addFilter(NoTakenOverTraceback())
+
+
 class ValLoss(L.Callback):
     """Records the validation loss of every epoch, before a pruning callback may stop the trial."""
 
@@ -66,8 +86,11 @@ class ValLoss(L.Callback):
             self.losses[pl_module.current_epoch] = float(trainer.callback_metrics["val_loss"])
 
 
-def trial_objective(objective: Objective, tune: TuneConfig, track: StudyTracking | None):
-    """Return the function Study.optimize calls: train one trial, return its best validation loss."""
+def trial_objective(objective: Objective, tune: TuneConfig, track: StudyTracking | None, taken: list[int]):
+    """Return the function Study.optimize calls: train one trial, return its best validation loss.
+
+    The number of a trial that another process failed meanwhile is appended to `taken`.
+    """
     imu_len, dvl_len = objective.lengths
 
     def run(trial: optuna.Trial) -> float:
@@ -97,8 +120,13 @@ def trial_objective(objective: Objective, tune: TuneConfig, track: StudyTracking
             finite = [v for v in history.losses.values() if math.isfinite(v)]
             if not finite:  # it diverged: it fills its place, but no configuration is chosen from it
                 raise optuna.TrialPruned("no finite validation loss")
+            if trial.study._storage.get_trial(trial._trial_id).state != TrialState.RUNNING:
+                raise UpdateFinishedTrialError(f"trial {trial.number} was failed by another process")
             state, value = TrialState.COMPLETE, min(finite)
             return value
+        except UpdateFinishedTrialError as err:  # from a report, an attr or the check above
+            taken.append(trial.number)
+            raise TakenOver("another process failed it, finding its heartbeat late") from err
         except optuna.TrialPruned:
             state = TrialState.PRUNED
             raise
@@ -139,7 +167,8 @@ def run_trials(
     """
     check_settings(tune)
     check_space(tune.space, objective.model, *objective.lengths)
-    run = trial_objective(objective, tune, track)
+    taken: list[int] = []
+    run = trial_objective(objective, tune, track, taken)
     ran = 0
 
     def note(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
@@ -155,7 +184,16 @@ def run_trials(
         queued = len(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
         left = tune.n_trials - len(study.get_trials(deepcopy=False, states=PLACES))
         if left + queued > 0:  # the queued retries first; the callback stops here when the places are taken
-            study.optimize(run, n_trials=left + queued, callbacks=[note, stop])
+            try:
+                study.optimize(run, n_trials=left + queued, callbacks=[note, stop])
+            except (ValueError, TakenOver):  # Optuna's tell of a trial that another process failed
+                if not taken:
+                    raise
+                print(
+                    f"tune: trial {taken.pop()} was failed by another process, which found its heartbeat "
+                    f"over {2 * tune.heartbeat_s} s late; its retry takes its place",
+                    flush=True,
+                )
             continue
         if not wait or not study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             return ran
