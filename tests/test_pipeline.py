@@ -225,6 +225,8 @@ def test_hydra_multirun_sweeps_each_combination_without_touching_dvc_outs(tiny):
             "-m",
             "model.D=8,16",
             "train.fold=Trajectory1",
+            "train.seeds=[42]",  # one training per job, and no onboard export: the sweep is what is tested
+            "train.export=none",
             "hydra.sweep.dir=outputs/multirun/test",
         ],
         project,
@@ -238,7 +240,7 @@ def test_hydra_multirun_sweeps_each_combination_without_touching_dvc_outs(tiny):
     with sqlite3.connect(project / "mlflow.db") as db:
         names = [r[0] for r in db.execute("select name from runs where name like 'sweep %'")]
     assert sorted(names) == sorted(
-        ["sweep model.D=8 train.fold=Trajectory1", "sweep model.D=16 train.fold=Trajectory1"]
+        [f"sweep model.D={d} train.fold=Trajectory1 train.seeds=[42] train.export=none" for d in (8, 16)]
     )
 
 

@@ -295,6 +295,17 @@ def test_bad_trials_are_pruned_and_recorded_and_more_trials_continue_the_study(s
     assert counted(study) == 3 and len(study.trials) == 3
 
 
+def test_a_retry_queued_after_the_last_place_was_taken_still_runs(study_dir):
+    objective, _ = make_objective(make_samples(), max_epochs=1)
+    tune = TuneConfig(n_trials=1, max_epochs=1, space=SPACE, **NO_PRUNING)
+    _, study, track = open_all(study_dir, tune, objective)
+    assert run_trials(study, objective, tune, track) == 1
+    # What a process's stale-trial check leaves when another process took the last place meanwhile.
+    study.enqueue_trial(study.trials[0].params)
+    assert run_trials(study, objective, tune, track) == 1
+    assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 2
+
+
 def test_the_study_never_reads_the_test_mission(study_dir):
     # Every array of the test mission is NaN: any of it in training or validation makes the loss NaN.
     samples = make_samples(poison="Trajectory1")
@@ -424,7 +435,7 @@ def test_a_stalled_worker_whose_trial_another_process_failed_goes_on_and_the_ret
             break
         time.sleep(0.05)
     os.kill(worker.pid, signal.SIGSTOP)
-    time.sleep(2.5)  # past the 2 s grace of a 1 s heartbeat
+    time.sleep(3.5)  # past the 2 s grace of a 1 s heartbeat, in SQLite's whole seconds too
     optuna.storages.fail_stale_trials(study)  # what any other process of the study does before each trial
     stalled = study.get_trials()[running[0].number]
     assert stalled.state == TrialState.FAIL and [t.state for t in study.get_trials()][-1] == TrialState.WAITING

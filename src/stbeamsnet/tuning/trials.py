@@ -182,8 +182,10 @@ def run_trials(
         with quiet():
             fail_stale_trials(study)  # a silent heartbeat: failed, and its retry queued
         queued = len(study.get_trials(deepcopy=False, states=(TrialState.WAITING,)))
-        left = tune.n_trials - len(study.get_trials(deepcopy=False, states=PLACES))
-        if left + queued > 0:  # the queued retries first; the callback stops here when the places are taken
+        left = max(tune.n_trials - len(study.get_trials(deepcopy=False, states=PLACES)), 0)
+        # The queued retries first, even when every place is taken: a retry queued while another process
+        # took the last place would otherwise wait forever. The callback stops here when the places are taken.
+        if left + queued > 0:
             try:
                 study.optimize(run, n_trials=left + queued, callbacks=[note, stop])
             except (ValueError, TakenOver):  # Optuna's tell of a trial that another process failed
