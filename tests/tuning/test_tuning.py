@@ -11,6 +11,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import optuna
 import pandas as pd
 import pytest
 import yaml
+from optuna.storages import RetryHeartbeatStaleTrialCallback
 from optuna.trial import TrialState
 
 from stbeamsnet import plots, tracking
@@ -32,6 +34,7 @@ from stbeamsnet.evaluation.forecasts import noise_draws, predictions_table, tabl
 from stbeamsnet.io import write_json
 from stbeamsnet.model.network import ModelConfig, check_config
 from stbeamsnet.model.training import TrainConfig
+from stbeamsnet.tuning import trials as tuning_trials
 from stbeamsnet.tuning.results import importances, sync_tracking, trial_counts, trials_table
 from stbeamsnet.tuning.runs import open_tracking
 from stbeamsnet.tuning.settings import Objective, TuneConfig, check_settings, pick_fold
@@ -304,6 +307,31 @@ def test_a_retry_queued_after_the_last_place_was_taken_still_runs(study_dir):
     study.enqueue_trial(study.trials[0].params)
     assert run_trials(study, objective, tune, track) == 1
     assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 2
+
+
+def test_a_trial_failed_by_another_process_as_it_ended_gives_way_to_its_retry(study_dir, monkeypatch):
+    objective, _ = make_objective(make_samples(), max_epochs=1)
+    tune = TuneConfig(n_trials=1, max_epochs=1, space=SPACE, **NO_PRUNING)
+    _, study, track = open_all(study_dir, tune, objective)
+    real_fit = tuning_trials.fit
+
+    def fit_then_failed_elsewhere(*args, **kwargs):  # real training; then another process's stale check
+        out = real_fit(*args, **kwargs)
+        if len(study.trials) == 1:
+            (running,) = study.get_trials(states=(TrialState.RUNNING,))
+            study._storage.set_trial_state_values(running._trial_id, TrialState.FAIL)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                RetryHeartbeatStaleTrialCallback()(study, study._storage.get_trial(running._trial_id))
+        return out
+
+    monkeypatch.setattr(tuning_trials, "fit", fit_then_failed_elsewhere)
+    assert run_trials(study, objective, tune, track) == 1  # Optuna's own "Should not reach." no longer stops it
+    first, retry = study.trials
+    assert [first.state, retry.state] == [TrialState.FAIL, TrialState.COMPLETE] and retry.params == first.params
+    runs = children(study_dir)
+    assert (runs[0]["state"], runs[0]["status"]) == ("failed", "FAILED")  # it had ended its run as complete
+    assert (runs[1]["state"], runs[1]["status"]) == ("complete", "FINISHED")
 
 
 def test_the_study_never_reads_the_test_mission(study_dir):

@@ -114,7 +114,7 @@ def _rdb(url: str, heartbeat_s: int, attempts: int = 5):
 def open_storage(value: str | None, default: Path, heartbeat_s: int) -> Storage:
     """Return the storage of tune.storage: null the default SQLite file, a *.log path a journal file,
     another path an SQLite file, anything with :// an Optuna RDB URL; raise ConfigError if unreachable."""
-    from optuna.storages.journal import JournalFileBackend
+    from optuna.storages.journal import JournalFileBackend, JournalFileSymlinkLock
 
     if value is not None and not value.strip():
         raise ConfigError("tune.storage: empty; null for the default study file, a path or an Optuna URL")
@@ -129,7 +129,11 @@ def open_storage(value: str | None, default: Path, heartbeat_s: int) -> Storage:
     try:
         with quiet():
             if path is not None and path.suffix == ".log":
-                return Storage(HeartbeatJournal(JournalFileBackend(str(path)), heartbeat_s), f"journal file {path}")
+                # A lock left by a killed process is broken after max(heartbeat_s, 3) s (Optuna's default
+                # is 30 s): sooner than the live trials' beats, blocked behind it, look late (2 x heartbeat_s).
+                lock = JournalFileSymlinkLock(str(path), grace_period=max(heartbeat_s, 3))
+                backend = JournalFileBackend(str(path), lock)
+                return Storage(HeartbeatJournal(backend, heartbeat_s), f"journal file {path}")
             storage = _rdb(url, heartbeat_s)
     except Exception as err:  # noqa: BLE001 - a missing driver, a refused connection, a bad URL: all unreachable
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__

@@ -86,14 +86,15 @@ class ValLoss(L.Callback):
             self.losses[pl_module.current_epoch] = float(trainer.callback_metrics["val_loss"])
 
 
-def trial_objective(objective: Objective, tune: TuneConfig, track: StudyTracking | None, taken: list[int]):
+def trial_objective(objective: Objective, tune: TuneConfig, track: StudyTracking | None, mine: list[int]):
     """Return the function Study.optimize calls: train one trial, return its best validation loss.
 
-    The number of a trial that another process failed meanwhile is appended to `taken`.
+    The id of every trial it starts is appended to `mine`.
     """
     imu_len, dvl_len = objective.lengths
 
     def run(trial: optuna.Trial) -> float:
+        mine.append(trial._trial_id)
         trial.study.sampler = sampler(objective.seed, trial.number, tune)  # before the first draw
         model, lr = suggest(trial, tune.space, objective.model, objective.train_cfg.lr, imu_len, dvl_len)
         params = {**{k: getattr(model, k) for k in KEYS if k != "lr"}, "lr": lr}
@@ -120,12 +121,9 @@ def trial_objective(objective: Objective, tune: TuneConfig, track: StudyTracking
             finite = [v for v in history.losses.values() if math.isfinite(v)]
             if not finite:  # it diverged: it fills its place, but no configuration is chosen from it
                 raise optuna.TrialPruned("no finite validation loss")
-            if trial.study._storage.get_trial(trial._trial_id).state != TrialState.RUNNING:
-                raise UpdateFinishedTrialError(f"trial {trial.number} was failed by another process")
             state, value = TrialState.COMPLETE, min(finite)
             return value
-        except UpdateFinishedTrialError as err:  # from a report, an attr or the check above
-            taken.append(trial.number)
+        except UpdateFinishedTrialError as err:  # a report or an attr: stop training, the retry runs it
             raise TakenOver("another process failed it, finding its heartbeat late") from err
         except optuna.TrialPruned:
             state = TrialState.PRUNED
@@ -140,6 +138,15 @@ def trial_objective(objective: Objective, tune: TuneConfig, track: StudyTracking
                 end_trial_run(track, run_id, state, history.losses, value)
 
     return run
+
+
+def taken_over(study: optuna.Study, trial_id: int) -> int | None:
+    """Return the trial's number if another process failed it as stale and queued its retry, else None."""
+    trial = study._storage.get_trial(trial_id)
+    if trial.state != TrialState.FAIL:
+        return None
+    retried = any(t.system_attrs.get("failed_trial") == trial.number for t in study.get_trials(deepcopy=False))
+    return trial.number if retried else None
 
 
 def report(study: optuna.Study, trial: optuna.trial.FrozenTrial, n_trials: int) -> None:
@@ -167,8 +174,8 @@ def run_trials(
     """
     check_settings(tune)
     check_space(tune.space, objective.model, *objective.lengths)
-    taken: list[int] = []
-    run = trial_objective(objective, tune, track, taken)
+    mine: list[int] = []
+    run = trial_objective(objective, tune, track, mine)
     ran = 0
 
     def note(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
@@ -188,11 +195,17 @@ def run_trials(
         if left + queued > 0:
             try:
                 study.optimize(run, n_trials=left + queued, callbacks=[note, stop])
-            except (ValueError, TakenOver):  # Optuna's tell of a trial that another process failed
-                if not taken:
+            # Optuna refuses to tell a trial that another process failed: ValueError, or an
+            # AssertionError when the trial itself returned.
+            except (ValueError, AssertionError, TakenOver):
+                number = taken_over(study, mine[-1]) if mine else None
+                if number is None:
                     raise
+                run_id = study._storage.get_trial(mine[-1]).user_attrs.get(RUN)
+                if track is not None and run_id:  # it may have ended its MLflow run as complete
+                    end_trial_run(track, run_id, TrialState.FAIL, {}, None)
                 print(
-                    f"tune: trial {taken.pop()} was failed by another process, which found its heartbeat "
+                    f"tune: trial {number} was failed by another process, which found its heartbeat "
                     f"over {2 * tune.heartbeat_s} s late; its retry takes its place",
                     flush=True,
                 )
