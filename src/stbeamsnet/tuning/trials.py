@@ -143,10 +143,9 @@ def trial_objective(objective: Objective, tune: TuneConfig, track: StudyTracking
 def taken_over(study: optuna.Study, trial_id: int) -> int | None:
     """Return the trial's number if another process failed it as stale and queued its retry, else None."""
     trial = study._storage.get_trial(trial_id)
-    if trial.state != TrialState.FAIL:
-        return None
-    retried = any(t.system_attrs.get("failed_trial") == trial.number for t in study.get_trials(deepcopy=False))
-    return trial.number if retried else None
+    if trial.state == TrialState.FAIL and trial.number in retried(study.get_trials(deepcopy=False)):
+        return trial.number
+    return None
 
 
 def report(study: optuna.Study, trial: optuna.trial.FrozenTrial, n_trials: int) -> None:
@@ -196,8 +195,8 @@ def run_trials(
             try:
                 study.optimize(run, n_trials=left + queued, callbacks=[note, stop])
             # Optuna refuses to tell a trial that another process failed: ValueError, or an
-            # AssertionError when the trial itself returned.
-            except (ValueError, AssertionError, TakenOver):
+            # AssertionError when the trial itself returned (a TakenOver stays inside Optuna).
+            except (ValueError, AssertionError):
                 number = taken_over(study, mine[-1]) if mine else None
                 if number is None:
                     raise
