@@ -88,6 +88,7 @@ model:
   k: 3
   dvl_gamma: 1
   integrals: true
+  rotation: true
 train:
   fold: all
   seeds:
@@ -111,6 +112,7 @@ train:
   schedule: onecycle
   mirror: false
   val_draws: 3
+  ema_decay: 0.98
 paper_setup:
   seeds:
   - 42
@@ -125,6 +127,7 @@ paper_setup:
     k: 3
     dvl_gamma: 1
     integrals: false
+    rotation: false
   train:
     lr: 0.001
     batch_size: 64
@@ -138,6 +141,7 @@ paper_setup:
     schedule: constant
     mirror: false
     val_draws: 1
+    ema_decay: 0.0
     export: none
 evaluate:
   noise_draws: 5

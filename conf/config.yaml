@@ -90,6 +90,7 @@ model:                    # Table 1's block layout, sized for the 20-minute budg
   k: 3
   dvl_gamma: 1            # patch size of the DVL branch (Table 1's gamma serves both)
   integrals: true         # add each IMU channel's integral to the target epoch (velocity, attitude increments)
+  rotation: true          # add gyro x mean past DVL vector products: the transport acceleration -omega x v
 
 train:
   fold: all               # a test mission, or all (Hydra sweeps); DVC runs one stage per fold x seed
@@ -111,13 +112,14 @@ train:
   schedule: onecycle      # constant | onecycle | cosine, over max_epochs
   mirror: false           # also train on every fit sample reflected across the vehicle's x-z plane
   val_draws: 3            # validation under this many noise draws (the dataset's, then fixed fresh ones)
+  ema_decay: 0.98         # validate, keep and forecast the weights' moving average over the last ~50 steps (0: off)
 
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
   seeds: [42]
-  model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false}   # Table 1
+  model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false, rotation: false}   # Table 1
   train: {lr: 0.001, batch_size: 64, max_epochs: 3, patience: 3, target: residual, fresh_noise: false,
           imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant, mirror: false,
-          val_draws: 1, export: none}   # a reproduction row: the configured model is the one to fly
+          val_draws: 1, ema_decay: 0.0, export: none}   # a reproduction row: the configured model is the one to fly
 
 evaluate:
   noise_draws: 5          # test DVL noise realisations per outage epoch; draw 0 is the dataset's (the paper's protocol)

@@ -24,7 +24,10 @@ ROOT = Path(__file__).resolve().parents[2]
 def guarded(tmp_path_factory):
     torch.manual_seed(0)
     module = ForecastModule(
-        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False)), STATS, imu_len=10, dvl_len=3
+        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False)),
+        STATS,
+        imu_len=10,
+        dvl_len=3,
     ).eval()
     path = export_torchscript(module, tmp_path_factory.mktemp("guarded") / "model.ts", ranges=input_ranges(IMU, DVL))
     model, meta = load_exported(path)

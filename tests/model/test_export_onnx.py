@@ -16,11 +16,11 @@ from tables import DVL, IMU, STATS
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """A tiny module with integral channels (computed inside the graph), its ONNX and TorchScript files."""
+    """A tiny module with rotation and integral channels (computed inside the graph), its ONNX and TorchScript files."""
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    model = asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True))
-    stats = {**STATS, "imu_mean": STATS["imu_mean"] * 2, "imu_std": STATS["imu_std"] + [1.0] * 6}
+    model = asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=True))
+    stats = {**STATS, "imu_mean": STATS["imu_mean"] * 5, "imu_std": STATS["imu_std"] + [1.0] * 24}
     module = ForecastModule(model, stats, imu_len=10, dvl_len=3).eval()
     folder = tmp_path_factory.mktemp("onnx")
     ranges = input_ranges(IMU, DVL)
@@ -45,7 +45,8 @@ def test_onnx_file_holds_its_metadata_and_declares_its_inputs(exported):
     _, path, _ = exported
     runtime = OnnxForecast(path)
     meta = runtime.meta
-    assert meta["format"] == "onnx" and meta["fold"] == "Trajectory1" and meta["model"]["integrals"] is True
+    assert meta["format"] == "onnx" and meta["fold"] == "Trajectory1"
+    assert meta["model"]["integrals"] is True and meta["model"]["rotation"] is True
     assert meta["guard"]["flags"] == {str(k): v for k, v in ONNX_FLAGS.items()}
     inputs = {i.name: i.shape for i in runtime.session.get_inputs()}
     assert inputs["imu"][1:] == [10, 6] and inputs["dvl"][1:] == [3, 3] and inputs["imu"][0] == inputs["dvl"][0]

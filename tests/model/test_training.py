@@ -9,11 +9,21 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
 from stbeamsnet.data.samples import concat
 from stbeamsnet.data.split import fit_stats
-from stbeamsnet.model.network import ModelConfig, integrals
-from stbeamsnet.model.training import TrainConfig, WindowsDataModule, exports, fit, forecast, load_module
+from stbeamsnet.errors import ConfigError
+from stbeamsnet.model.network import ModelConfig, input_channels, integrals, rotation_terms
+from stbeamsnet.model.training import (
+    TrainConfig,
+    WindowsDataModule,
+    channel_stats,
+    check_train,
+    exports,
+    fit,
+    forecast,
+    load_module,
+)
 from tables import mission_table
 
-TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False)
+TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False)
 
 
 def samples(seeds):
@@ -83,6 +93,31 @@ def test_resumed_run_equals_an_unbroken_one(tmp_path, schedule, noise):
     resumed = fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "b", progress=False, noise=noise)
     assert torch.load(tmp_path / "b" / "last.ckpt", weights_only=True)["epoch"] == 3
     assert torch.equal(weights(unbroken), weights(resumed))
+
+
+class StepWeights(L.Callback):
+    """Records the weights after every optimiser step."""
+
+    def __init__(self):
+        self.steps = []
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+        self.steps.append(weights(pl_module).clone())
+
+
+def test_the_kept_weights_are_the_moving_average_of_every_steps_weights():
+    plain, record = TrainConfig(max_epochs=2, batch_size=16, ema_decay=0.0), StepWeights()
+    trained = fit(TRAIN, VAL, STATS, TINY, plain, seed=4, progress=False, callbacks=[record])
+    averaged = fit(TRAIN, VAL, STATS, TINY, replace(plain, ema_decay=0.9), seed=4, progress=False)
+    expected = record.steps[0]  # the first step's weights, then 0.9 of the average and 0.1 of each step's
+    for step in record.steps[1:]:
+        expected = 0.9 * expected + 0.1 * step
+    assert len(record.steps) == 2 * -(-len(TRAIN["target"]) // 16)
+    assert torch.equal(weights(trained), record.steps[-1])
+    torch.testing.assert_close(weights(averaged), expected, rtol=1e-5, atol=1e-6)
+    assert (weights(averaged) - weights(trained)).abs().max() > 1e-3  # the average is not the last step
+    with pytest.raises(ConfigError, match=r"train.ema_decay must be in \[0, 1\), got 1.0"):
+        check_train(replace(plain, ema_decay=1.0))
 
 
 def test_fresh_noise_redraws_the_fit_samples_past_every_epoch_and_nothing_else():
@@ -206,12 +241,55 @@ def test_integral_channels_are_the_increments_to_the_target_epoch_and_normalised
     np.testing.assert_array_equal(out[0, :, 0].numpy(), [3 + 6 + 9, 6 + 9, 9, 0])  # what comes after each
     cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
     module = fit(
-        TRAIN, VAL, STATS, ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True), cfg, seed=0, progress=False
+        TRAIN,
+        VAL,
+        STATS,
+        ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=False),
+        cfg,
+        seed=0,
+        progress=False,
     )
     assert module.imu_mean.shape == (12,) and module.net.imu_branch.embed.conv.in_channels == 12
     values = integrals(torch.from_numpy(TRAIN["imu"])).double()
     np.testing.assert_allclose(module.imu_mean[6:].numpy(), values.mean(dim=(0, 1)).numpy(), rtol=1e-5)
     assert forecast(module, VAL["imu"], VAL["dvl_past"]).shape == (len(VAL["target"]), 3)
+
+
+def test_rotation_terms_are_each_gyro_axis_times_each_axis_of_the_mean_past_vector():
+    imu = torch.zeros(1, 2, 6)
+    imu[0, :, 5] = torch.tensor([0.1, -0.2])  # yaw rate r [rad/s]
+    imu[0, 1, 3] = 0.5  # roll rate p, second sample only
+    dvl = torch.tensor([[[2.0, 0.3, 0.0], [2.0, 0.1, 0.0], [2.0, 0.2, 0.03]]])  # mean (2, 0.2, 0.01)
+    out = rotation_terms(imu, dvl)
+    assert out.shape == (1, 2, 9)
+    np.testing.assert_allclose(out[0, :, 7].numpy(), [0.1 * 0.2, -0.2 * 0.2], rtol=1e-6)  # r * v_y: dv_x/dt's term
+    np.testing.assert_allclose(out[0, :, 6].numpy(), [0.1 * 2.0, -0.2 * 2.0], rtol=1e-6)  # r * v_x: dv_y/dt's
+    np.testing.assert_allclose(out[0, 1, 0:3].numpy(), [0.5 * 2.0, 0.5 * 0.2, 0.5 * 0.01], rtol=1e-6)  # p * v
+    assert out[0, 0, 0:6].abs().max() == 0  # no roll or pitch rate, no such terms
+    both = input_channels(imu, dvl, ModelConfig(integrals=True, rotation=True))
+    assert both.shape == (1, 2, 30)  # 6 raw, 9 products, then the integrals of all 15
+    np.testing.assert_array_equal(both[..., 6:15].numpy(), out.numpy())
+    np.testing.assert_array_equal(both[..., 15:].numpy(), integrals(both[..., :15]).numpy())
+
+
+def test_added_channels_are_normalised_by_their_spread_over_every_fit_sample_chunk_after_chunk():
+    rng = np.random.default_rng(0)
+    imu = rng.normal(size=(1100, 5, 6)).astype(np.float32)  # more samples than one chunk of 512
+    dvl = (rng.normal(size=(1100, 3, 3)) + [2.0, 0.0, 0.0]).astype(np.float32)
+    model = ModelConfig(integrals=True, rotation=True)
+    stats = channel_stats(imu, dvl, model, {"imu_mean": [9.0] * 6, "imu_std": [3.0] * 6})
+    values = input_channels(torch.from_numpy(imu), torch.from_numpy(dvl), model).double().numpy()[:, :, 6:]
+    assert stats["imu_mean"][:6] == [9.0] * 6 and stats["imu_std"][:6] == [3.0] * 6  # the split's raw channels
+    np.testing.assert_allclose(stats["imu_mean"][6:], values.mean(axis=(0, 1)), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(stats["imu_std"][6:], values.std(axis=(0, 1)), rtol=1e-9)
+
+
+def test_rotation_channels_train_and_forecast():
+    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
+    model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=True)
+    module = fit(TRAIN, VAL, STATS, model, cfg, seed=0, progress=False)
+    assert module.imu_mean.shape == (15,) and module.net.imu_branch.embed.conv.in_channels == 15
+    assert np.isfinite(forecast(module, VAL["imu"], VAL["dvl_past"])).all()
 
 
 def test_validation_under_several_noise_draws_keeps_the_datasets_draw_first(monkeypatch):

@@ -56,7 +56,7 @@ class Forecast(torch.nn.Module):
         self.net = module.net
         for name, value in module.named_buffers(recurse=False):
             self.register_buffer(name, value.detach().clone())
-        self.hparams = module.hparams
+        self.hparams, self.cfg = module.hparams, module.cfg
 
     _inputs = ForecastModule._inputs
     forward = ForecastModule.forward

@@ -44,10 +44,14 @@ class ModelConfig:
     dvl_gamma: int = 1  # patch size of the DVL branch (Table 1's gamma = 1 serves both branches)
     integrals: bool = True  # add each IMU channel's integral to the target epoch as a channel (velocity and
     # attitude increments since every sample, so since every past DVL vector)
+    rotation: bool = True  # add the products of each gyro axis with each axis of the mean past DVL vector as
+    # channels: the terms of the body frame's transport acceleration -omega x v (rotation_terms)
 
 
 # The paper's Table 1, which the paper setup (paper_setup.model), the tests and the benchmarks name.
-TABLE1 = ModelConfig(alpha=2, beta=1, gamma=1, D=128, h=8, ffe=256, b=2, k=3, dvl_gamma=1, integrals=False)
+TABLE1 = ModelConfig(
+    alpha=2, beta=1, gamma=1, D=128, h=8, ffe=256, b=2, k=3, dvl_gamma=1, integrals=False, rotation=False
+)
 
 
 def n_patches(length: int, gamma: int) -> int:
@@ -64,9 +68,9 @@ def check_config(cfg: ModelConfig, imu_len: int, dvl_len: int) -> None:
     """Returns nothing; raises ConfigError naming the model.<key> if cfg cannot take these lengths."""
     for f in fields(cfg):
         v = getattr(cfg, f.name)
-        if f.name == "integrals":
+        if f.name in ("integrals", "rotation"):
             if not isinstance(v, bool):
-                raise ConfigError(f"model.integrals must be true or false, got {v!r}")
+                raise ConfigError(f"model.{f.name} must be true or false, got {v!r}")
             continue
         if not isinstance(v, numbers.Integral) or isinstance(v, bool):
             raise ConfigError(f"model.{f.name} must be an integer, got {v!r}")
@@ -173,3 +177,30 @@ def integrals(imu: torch.Tensor) -> torch.Tensor:
     attitude (gyro) from that sample to the target epoch, in samples; the normalisation takes the time step."""
     total = torch.flip(torch.cumsum(torch.flip(imu, [1]), dim=1), [1])  # sum over s >= t
     return total - imu  # (B, L, C)
+
+
+def rotation_terms(imu: torch.Tensor, dvl: torch.Tensor) -> torch.Tensor:
+    """Returns the 9 products gyro_i * v_j (B, L, 9) of every IMU sample with the mean past DVL vector v.
+
+    In the body frame dv/dt = a - omega x v: on the real logs the along-track velocity change follows
+    yaw rate x lateral velocity (correlation up to 0.67 per trajectory), which the two branches see only
+    apart. All nine products rather than the cross product, so that IMU and DVL axis conventions that
+    differ (a flipped axis) still give each term its own learnable sign.
+    """
+    v = dvl.mean(dim=1)  # (B, 3)
+    return (imu[:, :, 3:6, None] * v[:, None, None, :]).flatten(2)  # (B, L, 9), gyro-major
+
+
+def input_channels(imu: torch.Tensor, dvl: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
+    """Returns the IMU branch's input (B, L, C) before normalisation: the 6 raw channels, then the rotation terms
+    (model.rotation), then the integrals of all of them (model.integrals)."""
+    if cfg.rotation:
+        imu = torch.cat([imu, rotation_terms(imu, dvl)], dim=2)
+    if cfg.integrals:
+        imu = torch.cat([imu, integrals(imu)], dim=2)
+    return imu
+
+
+def n_input_channels(cfg: ModelConfig) -> int:
+    """Returns the channel count C of input_channels for 6 IMU channels."""
+    return (6 + 9 * cfg.rotation) * (2 if cfg.integrals else 1)

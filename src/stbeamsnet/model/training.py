@@ -26,7 +26,7 @@ from stbeamsnet.data.beams import NoiseConfig, redraw_past
 from stbeamsnet.data.samples import concat, mirrored
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
-from stbeamsnet.model.network import ModelConfig, STBeamsNet, integrals
+from stbeamsnet.model.network import ModelConfig, STBeamsNet, input_channels, n_input_channels
 
 # Lightning's advice that does not apply here: the fingerprint lives beside the checkpoints, and
 # a few hundred samples make few batches.
@@ -68,6 +68,7 @@ class TrainConfig:
     schedule: str = "onecycle"  # constant | onecycle | cosine, over max_epochs
     mirror: bool = False  # also train on every fit sample reflected across the vehicle's x-z plane
     val_draws: int = 3  # validation under this many noise draws (the dataset's, then fixed fresh ones)
+    ema_decay: float = 0.98  # > 0: validate, keep and forecast with the exponential moving average of the weights
 
 
 def check_train(cfg: TrainConfig) -> None:
@@ -87,6 +88,8 @@ def check_train(cfg: TrainConfig) -> None:
     for key in ("batch_size", "max_epochs", "patience", "threads", "imu_intervals", "val_draws"):
         if getattr(cfg, key) < 1:
             raise ConfigError(f"train.{key} must be >= 1, got {getattr(cfg, key)}")
+    if not 0 <= cfg.ema_decay < 1:
+        raise ConfigError(f"train.ema_decay must be in [0, 1), got {cfg.ema_decay}")
     if cfg.lr <= 0 or cfg.weight_decay < 0:
         raise ConfigError(f"train.lr must be > 0 and train.weight_decay >= 0, got {cfg.lr} and {cfg.weight_decay}")
 
@@ -96,11 +99,21 @@ def exports(cfg: TrainConfig, seed: int) -> bool:
     return cfg.export == "every" or (cfg.export == "first" and seed == cfg.seeds[0])
 
 
-def integral_stats(imu: np.ndarray, stats: dict) -> dict[str, list[float]]:
-    """Return imu_mean and imu_std (12,): the given ones of the 6 channels, then those of their integrals."""
-    values = integrals(torch.from_numpy(np.ascontiguousarray(imu, dtype=np.float32))).double().numpy()
-    mean, std = values.mean(axis=(0, 1)), np.maximum(values.std(axis=(0, 1)), 1e-6)
-    return {"imu_mean": [*stats["imu_mean"], *mean.tolist()], "imu_std": [*stats["imu_std"], *std.tolist()]}
+def channel_stats(imu: np.ndarray, dvl_past: np.ndarray, model: ModelConfig, stats: dict) -> dict[str, list[float]]:
+    """Return imu_mean and imu_std (C,) of input_channels: the given ones of the 6 raw channels, then those of the
+    added channels (rotation terms, integrals), each normalised by its own spread on the given samples."""
+    total, total_sq, count = 0.0, 0.0, 0
+    for i in range(0, len(imu), 512):  # in chunks: 30 channels of every fit sample in float64 would be 0.3 GB
+        values = input_channels(
+            torch.from_numpy(np.ascontiguousarray(imu[i : i + 512], dtype=np.float32)),
+            torch.from_numpy(np.ascontiguousarray(dvl_past[i : i + 512], dtype=np.float32)),
+            model,
+        )[:, :, 6:].double()
+        total, total_sq = total + values.sum(dim=(0, 1)), total_sq + (values**2).sum(dim=(0, 1))
+        count += values.shape[0] * values.shape[1]
+    mean = (total / count).numpy()
+    std = np.maximum(np.sqrt(np.maximum((total_sq / count).numpy() - mean**2, 0.0)), 1e-6)
+    return {"imu_mean": [*stats["imu_mean"][:6], *mean.tolist()], "imu_std": [*stats["imu_std"][:6], *std.tolist()]}
 
 
 def residual_stats(target: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[float]]:
@@ -128,16 +141,13 @@ class ForecastModule(L.LightningModule):
         self.save_hyperparameters()
         if target not in ("residual", "velocity"):
             raise ConfigError(f"train.target must be 'residual' or 'velocity', got {target!r}")
-        cfg = ModelConfig(**model)
-        channels = 12 if cfg.integrals else 6
-        self.net = STBeamsNet(cfg, imu_len=imu_len, imu_channels=channels, dvl_len=dvl_len, dvl_channels=3)
+        self.cfg = cfg = ModelConfig(**{"rotation": False, **model})  # a checkpoint older than the key had none
+        self.net = STBeamsNet(cfg, imu_len=imu_len, imu_channels=n_input_channels(cfg), dvl_len=dvl_len, dvl_channels=3)
         for name in ("imu_mean", "imu_std", "v_mean", "v_std", "r_mean", "r_std"):
             self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
 
     def _inputs(self, imu, dvl):
-        if self.hparams.model.get("integrals"):
-            imu = torch.cat([imu, integrals(imu)], dim=2)  # (B, L, 12)
-        return (imu - self.imu_mean) / self.imu_std, (dvl - self.v_mean) / self.v_std
+        return (input_channels(imu, dvl, self.cfg) - self.imu_mean) / self.imu_std, (dvl - self.v_mean) / self.v_std
 
     def _scaled_target(self, target, dvl):
         if self.hparams.target == "residual":
@@ -277,8 +287,8 @@ def fit(
             ]
         )
     stats = {**stats, **residual_stats(train["target"], train["dvl_past"])}
-    if model.integrals:  # the integral channels are normalised by their own spread on the fit samples
-        stats = {**stats, **integral_stats(train["imu"], stats)}
+    if model.integrals or model.rotation:  # the added channels are normalised by their own spread on the fit samples
+        stats = {**stats, **channel_stats(train["imu"], train["dvl_past"], model, stats)}
     module = ForecastModule(
         asdict(model),
         stats,
@@ -293,6 +303,8 @@ def fit(
     stop = L.pytorch.callbacks.EarlyStopping(monitor="val_loss", patience=cfg.patience, mode="min")
     redraws = noise if cfg.fresh_noise else None
     all_callbacks = [stop, *([FreshNoise()] if redraws is not None else []), *callbacks]
+    if cfg.ema_decay > 0:  # the average of the last steps' weights: less of one seed's luck in the kept model
+        all_callbacks.append(L.pytorch.callbacks.EMAWeightAveraging(decay=cfg.ema_decay))
     resume_from = None
     if ckpt_dir is not None:
         ckpt_dir = Path(ckpt_dir)

@@ -170,6 +170,7 @@ def study_name(tune: TuneConfig, objective: Objective) -> str:
             t.imu_intervals,
             t.mirror,
             t.val_draws,
+            t.ema_decay,
         ],
         "seed": objective.seed,
         "data": [digest(objective.train), digest(objective.val)],
