@@ -9,7 +9,8 @@ the measured change dv/dt with the interval's mean of
 - f_y - g phi, the lateral specific force with the roll angle's gravity term, phi integrated from the gyro's
   x rate (known up to a constant, so every series is high-passed: less its centred 9-epoch mean).
 The sign depends on the axis conventions; a correlation near zero says that term alone does not carry that
-change. On the real logs and in the simulator, dv_x follows r v_y and not f_x.
+change. On the real logs r v_y follows dv_x at +0.31 to +0.68 on six of the nine missions (at most +0.12 on
+the other three) and f_x at -0.25 to +0.28; in the simulator r v_y at +0.46 to +0.87.
 """
 
 import argparse

@@ -284,6 +284,20 @@ def test_added_channels_are_normalised_by_their_spread_over_every_fit_sample_chu
     np.testing.assert_allclose(stats["imu_std"][6:], values.std(axis=(0, 1)), rtol=1e-9)
 
 
+def test_a_checkpoint_older_than_the_rotation_key_loads_without_rotation_channels(tmp_path):
+    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1, ema_decay=0.0)
+    model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=False)
+    module = fit(TRAIN, VAL, STATS, model, cfg, seed=0, ckpt_dir=tmp_path, progress=False)
+    checkpoint = torch.load(tmp_path / "best.ckpt", weights_only=True)
+    del checkpoint["hyper_parameters"]["model"]["rotation"]  # as written before the key existed
+    torch.save(checkpoint, tmp_path / "old.ckpt")
+    old = load_module(tmp_path / "old.ckpt")
+    assert old.cfg.rotation is False and old.net.imu_branch.embed.conv.in_channels == 12
+    np.testing.assert_array_equal(
+        forecast(old, VAL["imu"], VAL["dvl_past"]), forecast(module, VAL["imu"], VAL["dvl_past"])
+    )
+
+
 def test_rotation_channels_train_and_forecast():
     cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
     model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=True)

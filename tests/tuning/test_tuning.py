@@ -448,6 +448,27 @@ def test_three_workers_started_at_once_on_a_new_storage_survive_one_killed_insid
     assert sorted(children(study_dir)) == [t.number for t in trials]  # one MLflow run per trial: none ran twice
 
 
+def stop_between_writes(worker, sqlite_path: str | None, deadline: float) -> None:
+    """SIGSTOP the worker, again until it holds no SQLite lock: a process stopped inside a read or a write blocks
+    every other process's commit (SQLite's rule, not the takeover this test is about)."""
+    while True:
+        os.kill(worker.pid, signal.SIGSTOP)
+        if sqlite_path is None:
+            return
+        try:
+            db = sqlite3.connect(sqlite_path, timeout=0.2, isolation_level=None)
+            try:
+                db.execute("BEGIN EXCLUSIVE")  # no other reader nor writer: a commit would go through
+                db.execute("ROLLBACK")
+            finally:
+                db.close()
+            return
+        except sqlite3.OperationalError:
+            assert time.monotonic() < deadline, "the worker held the database's lock at every stop"
+            os.kill(worker.pid, signal.SIGCONT)
+            time.sleep(0.05)
+
+
 @pytest.mark.parametrize("kind", ["sqlite", "journal"])
 def test_a_stalled_worker_whose_trial_another_process_failed_goes_on_and_the_retry_takes_its_place(study_dir, kind):
     storage = str(study_dir / ("study.log" if kind == "journal" else "study.db"))
@@ -462,7 +483,7 @@ def test_a_stalled_worker_whose_trial_another_process_failed_goes_on_and_the_ret
         if running:
             break
         time.sleep(0.05)
-    os.kill(worker.pid, signal.SIGSTOP)
+    stop_between_writes(worker, storage if kind == "sqlite" else None, deadline)
     time.sleep(3.5)  # past the 2 s grace of a 1 s heartbeat, in SQLite's whole seconds too
     optuna.storages.fail_stale_trials(study)  # what any other process of the study does before each trial
     stalled = study.get_trials()[running[0].number]
