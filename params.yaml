@@ -60,6 +60,10 @@ dataset:
     scale_factor: 0.007
     bias_mps: 0.0001
     std_mps: 0.042
+  levelling:
+    tau_s: 30.0
+    dvl_age_s: 30
+    axes: []
 outage:
   period_s: 4
   length_s: 1
@@ -89,6 +93,7 @@ model:
   dvl_gamma: 1
   integrals: true
   rotation: true
+  levelled: true
 train:
   fold: all
   seeds:
@@ -128,6 +133,7 @@ paper_setup:
     dvl_gamma: 1
     integrals: false
     rotation: false
+    levelled: false
   train:
     lr: 0.001
     batch_size: 64

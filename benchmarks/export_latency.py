@@ -31,7 +31,7 @@ import torch
 
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.model.export import META, export_onnx, export_torchscript, input_ranges, load_exported
-from stbeamsnet.model.network import TABLE1
+from stbeamsnet.model.network import TABLE1, raw_channels
 from stbeamsnet.model.runtime import LEVELS, OnnxForecast
 from stbeamsnet.model.training import ForecastModule, forecast, load_module
 
@@ -70,7 +70,10 @@ def evaluation_rows(module, samples: str | None, mission: str | None, rows: int)
     hp = module.hparams
     if samples is None:
         g = np.random.default_rng(0)
-        imu = np.array(STATS["imu_mean"]) + np.array(STATS["imu_std"]) * g.normal(size=(rows, hp.imu_len, 6))
+        channels = raw_channels(module.cfg)
+        mean = np.array(STATS["imu_mean"] + [0.0] * 3)[:channels]  # the levelled acceleration: a few cm/s^2
+        std = np.array(STATS["imu_std"] + [0.05] * 3)[:channels]
+        imu = mean + std * g.normal(size=(rows, hp.imu_len, channels))
         dvl = np.array(STATS["v_mean"]) + np.array(STATS["v_std"]) * g.normal(size=(rows, 1, 3))
         dvl = dvl + 0.02 * g.normal(size=(rows, hp.dvl_len, 3))
         return {"imu": imu.astype(np.float32), "dvl_past": dvl.astype(np.float32)}, f"{rows} random windows"
@@ -79,7 +82,8 @@ def evaluation_rows(module, samples: str | None, mission: str | None, rows: int)
         mission = mission or str(names[0])
         keep = (names == mission) & f["is_outage"]
         data = {k: f[k][keep] for k in ("imu", "dvl_past", "target")}
-    data["imu"] = np.ascontiguousarray(data["imu"][:, -hp.imu_len :], dtype=np.float32)  # the newest samples
+    # The newest samples, and the channels the model takes.
+    data["imu"] = np.ascontiguousarray(data["imu"][:, -hp.imu_len :, : raw_channels(module.cfg)], dtype=np.float32)
     data["dvl_past"] = data["dvl_past"].astype(np.float32)
     return data, f"{samples}: {mission}, {len(data['imu'])} outage epochs"
 

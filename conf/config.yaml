@@ -66,6 +66,10 @@ dataset:
     scale_factor: 0.007   # 0.7 %
     bias_mps: 0.0001
     std_mps: 0.042
+  levelling:              # the levelled acceleration f + g_b (data/levelling.py): IMU channels 6..8 of every sample
+    tau_s: 30.0           # the gravity estimate's pull towards the accelerometer [s]
+    dvl_age_s: ${horizon.max_s}   # the filter's transport term uses DVL vectors this many epochs old: none from an outage scored
+    axes: []              # signs of the IMU x, y, z against the DVL's; []: chosen from the measured DVL (Snapir: [1, -1, 1])
 
 outage:
   period_s: 4             # the DVL vector is removed every period_s seconds
@@ -91,6 +95,7 @@ model:                    # Table 1's block layout, sized for the 20-minute budg
   dvl_gamma: 1            # patch size of the DVL branch (Table 1's gamma serves both)
   integrals: true         # add each IMU channel's integral to the target epoch (velocity, attitude increments)
   rotation: true          # add gyro x mean past DVL vector products: the transport acceleration -omega x v
+  levelled: true          # take the levelled acceleration (dataset.levelling) as IMU channels; false: the 6 raw ones
 
 train:
   fold: all               # a test mission, or all (Hydra sweeps); DVC runs one stage per fold x seed
@@ -116,7 +121,7 @@ train:
 
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
   seeds: [42]
-  model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false, rotation: false}   # Table 1
+  model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false, rotation: false, levelled: false}   # Table 1
   train: {lr: 0.001, batch_size: 64, max_epochs: 3, patience: 3, target: residual, fresh_noise: false,
           imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant, mirror: false,
           val_draws: 1, ema_decay: 0.0, export: none}   # a reproduction row: the configured model is the one to fly

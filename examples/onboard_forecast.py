@@ -33,8 +33,8 @@ def load(path: str) -> tuple[torch.jit.ScriptModule, dict]:
 @torch.inference_mode()
 def forecast(model, imu: np.ndarray, dvl_past: np.ndarray) -> tuple[np.ndarray, int]:
     """Return the body velocity (3,) [m/s] and its flag (0: the network; else why it is the moving average)
-    from an IMU window (L, 6) and the n past DVL vectors (n, 3), oldest first."""
-    imu = torch.as_tensor(imu, dtype=torch.float32)[None]  # (1, L, 6)
+    from an IMU window (L, C: meta.json names the channels) and the n past DVL vectors (n, 3), oldest first."""
+    imu = torch.as_tensor(imu, dtype=torch.float32)[None]  # (1, L, C)
     dvl = torch.as_tensor(dvl_past, dtype=torch.float32)[None]  # (1, n, 3)
     if not hasattr(model, "forecast_flagged"):  # a file exported before the input checks
         return model(imu, dvl)[0].numpy().astype(np.float64), 0
@@ -43,7 +43,7 @@ def forecast(model, imu: np.ndarray, dvl_past: np.ndarray) -> tuple[np.ndarray, 
 
 
 def through_outage(model, imu_windows: np.ndarray, dvl_before: np.ndarray) -> tuple[np.ndarray, list[int]]:
-    """Return the forecasts (H, 3) of an outage of H epochs and their flags: IMU windows (H, L, 6), the n vectors
+    """Return the forecasts (H, 3) of an outage of H epochs and their flags: IMU windows (H, L, C), the n vectors
     before it (n, 3)."""
     history, out, flags = np.array(dvl_before, dtype=np.float64), [], []
     for imu in imu_windows:
@@ -66,7 +66,8 @@ def main() -> None:
     _, L, channels = meta["inputs"]["imu"]["shape"]
     _, n, _ = meta["inputs"]["dvl"]["shape"]
     if args.samples is None:
-        # Level, straight and steady at 1.5 m/s: the accelerometers read the reaction to gravity (z down), no rotation.
+        # Level, straight and steady at 1.5 m/s: the accelerometers read the reaction to gravity (z down), no rotation
+        # and, for a levelled model, no acceleration once gravity is taken off.
         imu = np.zeros((args.seconds, L, channels))
         imu[:, :, 2] = -9.81
         truth = None
@@ -76,7 +77,7 @@ def main() -> None:
             mission = f["mission"]
             rows = np.flatnonzero(mission == (args.mission or mission[0]))[: args.seconds]
             # The dataset holds the IMU of several DVL intervals; the model sees the newest L samples.
-            imu, dvl_past, truth = f["imu"][rows][:, -L:], f["dvl_past"][rows], f["target"][rows]
+            imu, dvl_past, truth = f["imu"][rows][:, -L:, :channels], f["dvl_past"][rows], f["target"][rows]
         start = dvl_past[0]
     try:
         forecasts, flags = through_outage(model, imu, start)

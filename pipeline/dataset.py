@@ -24,6 +24,10 @@ def main(cfg) -> None:
         f"dataset: {summary['n_samples']} samples, {summary['n_outage']} outage epochs, "
         f"{len(summary['missions'])} missions"
     )
+    axes = " ".join(f"{s:+.0f}" for s in summary["levelling_axes"])
+    ranked = sorted(summary["levelling_axes_error"].values())
+    how = f"squared error of the DVL change {ranked[0]:.1f}, the next pattern {ranked[1]:.1f}" if ranked else "given"
+    print(f"dataset: levelled acceleration with the IMU axes' signs {axes} ({how})")
     print(
         "dataset: invalid DVL epochs / dropped windows / dropped outage epochs per mission: "
         + ", ".join(

@@ -21,7 +21,9 @@ def write_turning_mission(root: Path) -> None:
     v_y = 0.3 * np.sin(0.23 * t)
     v_x = 2.0 + np.cumsum(r * v_y) * 0.01
     rng = np.random.default_rng(0)
-    f = np.column_stack([rng.normal(0, 0.05, len(t)), rng.normal(0, 0.05, len(t)), np.full(len(t), -9.8)])
+    # f = dv/dt + omega x v - g_b, level: f_x is noise alone, f_y carries the centripetal r v_x and dv_y/dt.
+    f_y = np.gradient(v_y, 0.01) + r * v_x
+    f = np.column_stack([rng.normal(0, 0.05, len(t)), f_y + rng.normal(0, 0.05, len(t)), np.full(len(t), -9.8)])
     gyro = np.column_stack([rng.normal(0, 1e-3, len(t)), rng.normal(0, 1e-3, len(t)), r])
     pd.DataFrame(np.column_stack([t, f, gyro]), columns=IMU_COLUMNS).to_csv(folder / "IMU_trajectory1.csv", index=False)
     dvl = np.arange(0, len(t), 100)
@@ -40,11 +42,17 @@ def test_the_transport_term_follows_the_change_it_makes_and_the_noise_does_not(t
         text=True,
         check=True,
     ).stdout.splitlines()
-    assert out[0] == "| mission | dv_x ~ f_x | dv_x ~ r v_y | dv_y ~ f_y - g phi |"
-    cells = [float(c) for c in out[2].strip("| ").split(" | ")[1:]]
-    assert out[2].startswith("| Trajectory1 |")
-    assert cells[1] > 0.95  # r v_y is what moves v_x here
-    assert abs(cells[0]) < 0.3  # f_x is white noise
+    assert out[0] == (
+        "| mission | dv_x ~ f_x | dv_x ~ r v_y | dv_y ~ f_y - g phi | dv_x ~ a_x - (omega x v)_x | IMU axes |"
+    )
+    cells = out[2].strip("| ").split(" | ")
+    values = [float(c) for c in cells[1:-1]]
+    assert cells[0] == "Trajectory1"
+    assert values[1] > 0.95  # r v_y is what moves v_x here
+    assert abs(values[0]) < 0.3  # f_x is white noise
+    # The whole right-hand side, in the log's own axes; its transport term in the filter is 30 s old, and here the
+    # transport term is all the change there is.
+    assert values[3] > 0.4 and cells[-1] == "+1 +1 +1"
 
 
 def test_a_missing_folder_is_one_line_and_a_non_zero_exit(tmp_path):

@@ -37,7 +37,7 @@ def test_scenario_refuses_a_period_shorter_than_the_history():
 def test_windows_hold_the_right_epochs():
     table = mission_table(30, window=10)
     s = build_windows(table, "M", CLEAN, OutageConfig(4, 1), np.random.default_rng(0), window=10)
-    assert s["imu"].shape == (27, 40, 6) and s["dvl_past"].shape == (27, 3, 3) and s["target"].shape == (27, 3)
+    assert s["imu"].shape == (27, 40, 9) and s["dvl_past"].shape == (27, 3, 3) and s["target"].shape == (27, 3)
     i = int(np.flatnonzero(s["epoch"] == 8)[0])
     v = table[["dvl_x", "dvl_y", "dvl_z"]].to_numpy()
     rows = {e: r for r, e in enumerate(table["epoch"])}
@@ -45,7 +45,7 @@ def test_windows_hold_the_right_epochs():
     np.testing.assert_allclose(s["dvl_past"][i], v[[rows[5], rows[6], rows[7]]], rtol=1e-6)
     # The IMU of the intervals (t4, t5] .. (t7, t8], oldest first: up to the oldest past vector, then on to the target.
     windows = imu_window_array(table, 10)
-    np.testing.assert_allclose(s["imu"][i], np.concatenate([windows[rows[e]] for e in (5, 6, 7, 8)]), rtol=1e-6)
+    np.testing.assert_allclose(s["imu"][i, :, :6], np.concatenate([windows[rows[e]] for e in (5, 6, 7, 8)]), rtol=1e-6)
     assert s["is_outage"][i] and not s["is_outage"][i - 1]
     assert s["dt_s"][i] == pytest.approx(1.0025)
 
@@ -92,4 +92,5 @@ def test_the_mirror_image_of_a_turn_is_the_same_turn_the_other_way():
     np.testing.assert_array_equal(m["dvl_past"][..., [0, 2]], s["dvl_past"][..., [0, 2]])
     np.testing.assert_array_equal(m["imu"][..., [1, 3, 5]], -s["imu"][..., [1, 3, 5]])  # acc y, roll and yaw rates
     np.testing.assert_array_equal(m["imu"][..., [0, 2, 4]], s["imu"][..., [0, 2, 4]])  # acc x, z, pitch rate
+    np.testing.assert_array_equal(m["imu"][..., [6, 7, 8]], s["imu"][..., [6, 7, 8]] * [1, -1, 1])  # a vector
     assert m["epoch"] is s["epoch"] and np.array_equal(mirrored(m)["imu"], s["imu"])  # twice is the identity

@@ -44,7 +44,7 @@ def train_entries(samples: dict, folder, seeds=(1, 2), draws: int = 3) -> dict[i
             fold=fold,
             seed=seed,
             method="st_beamsnet",
-            model=ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False),
+            model=ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False),
             train=cfg,
             noise=NoiseConfig(),
             draws=draws,

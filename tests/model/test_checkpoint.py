@@ -11,7 +11,7 @@ from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.training import TrainConfig, fit
 from tables import mission_table
 
-TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False)
+TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)
 CFG = TrainConfig(max_epochs=3, batch_size=16, patience=10, schedule="constant")  # a run cut short by max_epochs
 
 

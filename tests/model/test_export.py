@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def export(folder: Path, target: str = "residual") -> tuple[ForecastModule, Path]:
     torch.manual_seed(0)
     module = ForecastModule(
-        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False)),
+        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)),
         STATS,
         imu_len=10,
         dvl_len=3,

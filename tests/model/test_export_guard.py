@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def guarded(tmp_path_factory):
     torch.manual_seed(0)
     module = ForecastModule(
-        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False)),
+        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)),
         STATS,
         imu_len=10,
         dvl_len=3,
@@ -78,8 +78,13 @@ def test_a_bad_row_gets_the_moving_average_and_a_flag_the_others_the_network(gua
 @pytest.mark.parametrize(
     "imu_shape, dvl_shape, nan_dvl, message",
     [
-        ((2, 9, 6), (2, 3, 3), False, "imu must be (B, 10, 6): acc x, y, z, gyro x, y, z; got [2, 9, 6]"),
-        ((2, 10), (2, 3, 3), False, "imu must be (B, 10, 6): acc x, y, z, gyro x, y, z; got [2, 10]"),
+        (
+            (2, 9, 6),
+            (2, 3, 3),
+            False,
+            "imu must be (B, 10, 6): acc_x, acc_y, acc_z, gyro_x, gyro_y, gyro_z; got [2, 9, 6]",
+        ),
+        ((2, 10), (2, 3, 3), False, "imu must be (B, 10, 6): acc_x, acc_y, acc_z, gyro_x, gyro_y, gyro_z; got [2, 10]"),
         ((2, 10, 6), (2, 2, 3), False, "dvl must be (B, 3, 3): the past DVL vectors; got [2, 2, 3]"),
         ((2, 10, 6), (3, 3, 3), False, "imu holds 2 rows and dvl 3"),
         ((2, 10, 6), (2, 3, 3), True, "dvl holds NaN or inf: give the last valid vectors (or forecasts)"),

@@ -11,16 +11,21 @@ from stbeamsnet.model.export import ONNX_FLAGS, export_onnx, export_torchscript,
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.runtime import LEVELS, OnnxForecast
 from stbeamsnet.model.training import ForecastModule, forecast
-from tables import DVL, IMU, STATS
+from tables import DVL, STATS
+from tables import IMU as RAW
+
+# The 6 raw channels and the levelled acceleration [m/s^2] of the dataset stage.
+IMU = np.concatenate([RAW, 0.05 * np.random.default_rng(1).normal(size=(*RAW.shape[:2], 3))], axis=2).astype(np.float32)
 
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """A tiny module with rotation and integral channels (computed inside the graph), its ONNX and TorchScript files."""
+    """A tiny module with the levelled, rotation and integral channels (the last two computed inside the graph), its
+    ONNX and TorchScript files."""
     torch.set_num_threads(1)
     torch.manual_seed(0)
-    model = asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=True))
-    stats = {**STATS, "imu_mean": STATS["imu_mean"] * 5, "imu_std": STATS["imu_std"] + [1.0] * 24}
+    model = asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=True, levelled=True))
+    stats = {**STATS, "imu_mean": STATS["imu_mean"] * 6, "imu_std": STATS["imu_std"] + [0.05] * 3 + [1.0] * 27}
     module = ForecastModule(model, stats, imu_len=10, dvl_len=3).eval()
     folder = tmp_path_factory.mktemp("onnx")
     ranges = input_ranges(IMU, DVL)
@@ -49,7 +54,8 @@ def test_onnx_file_holds_its_metadata_and_declares_its_inputs(exported):
     assert meta["model"]["integrals"] is True and meta["model"]["rotation"] is True
     assert meta["guard"]["flags"] == {str(k): v for k, v in ONNX_FLAGS.items()}
     inputs = {i.name: i.shape for i in runtime.session.get_inputs()}
-    assert inputs["imu"][1:] == [10, 6] and inputs["dvl"][1:] == [3, 3] and inputs["imu"][0] == inputs["dvl"][0]
+    assert meta["inputs"]["imu"]["channels"][6:] == ["level_x", "level_y", "level_z"]
+    assert inputs["imu"][1:] == [10, 9] and inputs["dvl"][1:] == [3, 3] and inputs["imu"][0] == inputs["dvl"][0]
     assert [o.name for o in runtime.session.get_outputs()] == ["velocity", "flag"]
     onnx.checker.check_model(onnx.load(str(path)))
 
@@ -74,8 +80,9 @@ def test_onnx_file_flags_bad_rows_as_the_torchscript_file(exported, kind, flag):
 
 @pytest.mark.parametrize(
     "imu_shape, dvl_shape, nan_dvl",
-    [((2, 9, 6), (2, 3, 3), False), ((2, 10), (2, 3, 3), False), ((2, 10, 6), (2, 2, 3), False)]
-    + [((2, 10, 6), (3, 3, 3), False), ((2, 10, 6), (2, 3, 3), True)],
+    [((2, 9, 9), (2, 3, 3), False), ((2, 10), (2, 3, 3), False), ((2, 10, 9), (2, 2, 3), False)]
+    + [((2, 10, 9), (3, 3, 3), False), ((2, 10, 9), (2, 3, 3), True)]
+    + [((2, 10, 6), (2, 3, 3), False)],  # the raw channels without the levelled acceleration
 )
 def test_onnx_runtime_raises_the_torchscript_files_errors(exported, imu_shape, dvl_shape, nan_dvl):
     _, path, ts = exported

@@ -16,7 +16,7 @@ from stbeamsnet.model.network import (
     n_tokens,
 )
 
-TINY = ModelConfig(gamma=1, D=16, h=2, ffe=32, b=1, k=1, integrals=False, rotation=False)
+TINY = ModelConfig(gamma=1, D=16, h=2, ffe=32, b=1, k=1, integrals=False, rotation=False, levelled=False)
 
 
 @pytest.mark.parametrize(

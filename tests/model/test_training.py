@@ -23,7 +23,7 @@ from stbeamsnet.model.training import (
 )
 from tables import mission_table
 
-TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False)
+TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)
 
 
 def samples(seeds):
@@ -244,13 +244,13 @@ def test_integral_channels_are_the_increments_to_the_target_epoch_and_normalised
         TRAIN,
         VAL,
         STATS,
-        ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=False),
+        ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=False, levelled=False),
         cfg,
         seed=0,
         progress=False,
     )
     assert module.imu_mean.shape == (12,) and module.net.imu_branch.embed.conv.in_channels == 12
-    values = integrals(torch.from_numpy(TRAIN["imu"])).double()
+    values = integrals(torch.from_numpy(TRAIN["imu"][:, :, :6])).double()
     np.testing.assert_allclose(module.imu_mean[6:].numpy(), values.mean(dim=(0, 1)).numpy(), rtol=1e-5)
     assert forecast(module, VAL["imu"], VAL["dvl_past"]).shape == (len(VAL["target"]), 3)
 
@@ -266,7 +266,7 @@ def test_rotation_terms_are_each_gyro_axis_times_each_axis_of_the_mean_past_vect
     np.testing.assert_allclose(out[0, :, 6].numpy(), [0.1 * 2.0, -0.2 * 2.0], rtol=1e-6)  # r * v_x: dv_y/dt's
     np.testing.assert_allclose(out[0, 1, 0:3].numpy(), [0.5 * 2.0, 0.5 * 0.2, 0.5 * 0.01], rtol=1e-6)  # p * v
     assert out[0, 0, 0:6].abs().max() == 0  # no roll or pitch rate, no such terms
-    both = input_channels(imu, dvl, ModelConfig(integrals=True, rotation=True))
+    both = input_channels(imu, dvl, ModelConfig(integrals=True, rotation=True, levelled=False))
     assert both.shape == (1, 2, 30)  # 6 raw, 9 products, then the integrals of all 15
     np.testing.assert_array_equal(both[..., 6:15].numpy(), out.numpy())
     np.testing.assert_array_equal(both[..., 15:].numpy(), integrals(both[..., :15]).numpy())
@@ -276,7 +276,7 @@ def test_added_channels_are_normalised_by_their_spread_over_every_fit_sample_chu
     rng = np.random.default_rng(0)
     imu = rng.normal(size=(1100, 5, 6)).astype(np.float32)  # more samples than one chunk of 512
     dvl = (rng.normal(size=(1100, 3, 3)) + [2.0, 0.0, 0.0]).astype(np.float32)
-    model = ModelConfig(integrals=True, rotation=True)
+    model = ModelConfig(integrals=True, rotation=True, levelled=False)
     stats = channel_stats(imu, dvl, model, {"imu_mean": [9.0] * 6, "imu_std": [3.0] * 6})
     values = input_channels(torch.from_numpy(imu), torch.from_numpy(dvl), model).double().numpy()[:, :, 6:]
     assert stats["imu_mean"][:6] == [9.0] * 6 and stats["imu_std"][:6] == [3.0] * 6  # the split's raw channels
@@ -286,21 +286,43 @@ def test_added_channels_are_normalised_by_their_spread_over_every_fit_sample_chu
 
 def test_a_checkpoint_older_than_the_rotation_key_loads_without_rotation_channels(tmp_path):
     cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1, ema_decay=0.0)
-    model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=False)
+    model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=False, levelled=False)
     module = fit(TRAIN, VAL, STATS, model, cfg, seed=0, ckpt_dir=tmp_path, progress=False)
     checkpoint = torch.load(tmp_path / "best.ckpt", weights_only=True)
-    del checkpoint["hyper_parameters"]["model"]["rotation"]  # as written before the key existed
+    del checkpoint["hyper_parameters"]["model"]["rotation"]  # as written before the keys existed
+    del checkpoint["hyper_parameters"]["model"]["levelled"]
     torch.save(checkpoint, tmp_path / "old.ckpt")
     old = load_module(tmp_path / "old.ckpt")
-    assert old.cfg.rotation is False and old.net.imu_branch.embed.conv.in_channels == 12
+    assert old.cfg.rotation is False and old.cfg.levelled is False and old.net.imu_branch.embed.conv.in_channels == 12
     np.testing.assert_array_equal(
         forecast(old, VAL["imu"], VAL["dvl_past"]), forecast(module, VAL["imu"], VAL["dvl_past"])
     )
 
 
+def test_the_levelled_acceleration_is_an_input_with_model_levelled_and_ignored_without():
+    imu, dvl = torch.from_numpy(TRAIN["imu"][:4]), torch.from_numpy(TRAIN["dvl_past"][:4])
+    assert imu.shape[2] == 9  # the dataset's: acc, gyro, levelled acceleration
+    plain = ModelConfig(integrals=True, rotation=False, levelled=False)
+    changed = imu.clone()
+    changed[..., 6:] += 1.0
+    assert torch.equal(input_channels(changed, dvl, plain), input_channels(imu, dvl, plain))
+    out = input_channels(imu, dvl, replace(plain, levelled=True))
+    assert out.shape[2] == 18  # 9 taken, then their integrals
+    np.testing.assert_array_equal(out[..., :9].numpy(), imu.numpy())
+    np.testing.assert_array_equal(out[..., 9:].numpy(), integrals(imu).numpy())
+    with pytest.raises(ValueError, match="needs 9: acc, gyro and the levelled acceleration"):
+        input_channels(imu[..., :6], dvl, replace(plain, levelled=True))
+    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
+    model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=True, levelled=True)
+    module = fit(TRAIN, VAL, STATS, model, cfg, seed=0, progress=False)
+    assert module.imu_mean.shape == (36,) and module.net.imu_branch.embed.conv.in_channels == 36
+    np.testing.assert_allclose(module.imu_mean[6:9].numpy(), STATS["imu_mean"][6:9], rtol=1e-6)  # the split's
+    assert np.isfinite(forecast(module, VAL["imu"], VAL["dvl_past"])).all()
+
+
 def test_rotation_channels_train_and_forecast():
     cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
-    model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=True)
+    model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=True, levelled=False)
     module = fit(TRAIN, VAL, STATS, model, cfg, seed=0, progress=False)
     assert module.imu_mean.shape == (15,) and module.net.imu_branch.embed.conv.in_channels == 15
     assert np.isfinite(forecast(module, VAL["imu"], VAL["dvl_past"])).all()

@@ -551,8 +551,8 @@ def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(study_dir):
     winner = table[table["state"] == "COMPLETE"].sort_values("value").iloc[0]
     assert best["trial"] == summary["best"]["trial"] == winner["number"]
     searched = {k: int(winner[k]) for k in ("alpha", "beta", "D", "h", "ffe", "b", "k")}
-    fixed = {k: getattr(ModelConfig(), k) for k in ("gamma", "dvl_gamma", "integrals", "rotation")}  # conf's
-    assert best["model"] == {**searched, **fixed}  # the rest: tiny's model.*
+    fixed = {k: getattr(ModelConfig(), k) for k in ("gamma", "dvl_gamma", "integrals", "rotation", "levelled")}
+    assert best["model"] == {**searched, **fixed}  # the rest: conf's and tiny's model.*
     assert best["train"]["lr"] == pytest.approx(winner["lr"])
     assert summary["heldout"]["ma"] == configured["ma"]
     assert summary["heldout"]["configured"] == configured["st_beamsnet"]

@@ -30,6 +30,7 @@ import pandas as pd
 
 from stbeamsnet.data.beams import NoiseConfig, unit_under_test
 from stbeamsnet.data.ingest import imu_window_array
+from stbeamsnet.data.levelling import LevellingConfig, aged_vectors, check_levelling, choose_axes, levelled
 from stbeamsnet.data.samples import concat, save
 from stbeamsnet.data.validity import epoch_validity, fault_counts, usable_rows
 from stbeamsnet.errors import ConfigError, InputError
@@ -48,6 +49,7 @@ class DatasetConfig:
     imu_intervals: int = 4  # DVL intervals of IMU each sample holds, oldest first (a model may use the last few)
     train_on: str = "all"  # all | outage
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    levelling: LevellingConfig = field(default_factory=LevellingConfig)
 
 
 def check_scenario(dataset: DatasetConfig, outage: OutageConfig) -> None:
@@ -67,6 +69,7 @@ def check_scenario(dataset: DatasetConfig, outage: OutageConfig) -> None:
         raise ConfigError(f"dataset.noise.theta_deg must be between 0 and 90, got {dataset.noise.theta_deg}")
     if outage.length_s < 1:
         raise ConfigError(f"outage.length_s must be >= 1, got {outage.length_s}")
+    check_levelling(dataset.levelling)
     if outage.period_s - outage.length_s < dataset.n_past:
         raise ConfigError(
             f"outage.period_s={outage.period_s} is too short: with outage.length_s={outage.length_s} "
@@ -90,6 +93,18 @@ def draw_rng(seed: int, mission: str, draw: int) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(mission.encode()), draw])
 
 
+def measured(table: pd.DataFrame, dataset: DatasetConfig, rng: np.random.Generator) -> np.ndarray:
+    """Return the mission's measured DVL vectors (T, 3): the clean ones through the unit under test."""
+    v_clean = table[["dvl_x", "dvl_y", "dvl_z"]].to_numpy()
+    return unit_under_test(np.nan_to_num(v_clean), dataset.noise, rng)  # same draws whatever is invalid
+
+
+def interval_s(table: pd.DataFrame) -> np.ndarray:
+    """Return each row's DVL interval t_k - t_{k-1} [s] (T,); the first row gets the median one."""
+    t_s = table["t_s"].to_numpy(np.float64)
+    return np.diff(t_s, prepend=t_s[0] - (np.median(np.diff(t_s)) if len(t_s) > 1 else 1.0))
+
+
 def build_windows(
     table: pd.DataFrame,
     mission: str,
@@ -98,12 +113,14 @@ def build_windows(
     rng: np.random.Generator,
     window: int,
     valid: np.ndarray | None = None,
+    axes: tuple[float, ...] = (1.0, 1.0, 1.0),
 ) -> dict[str, np.ndarray]:
     """Return the samples (arrays named as ARRAYS) of one ingested mission table; `valid` (per row, default
-    all) marks the valid DVL epochs, and windows that need an invalid one are dropped."""
+    all) marks the valid DVL epochs, and windows that need an invalid one are dropped. `axes`: the signs of
+    the IMU axes against the DVL's for the levelled acceleration (levelling.py)."""
     n = dataset.n_past
     v_clean = table[["dvl_x", "dvl_y", "dvl_z"]].to_numpy()
-    v_measured = unit_under_test(np.nan_to_num(v_clean), dataset.noise, rng)  # same draws whatever is invalid
+    v_measured = measured(table, dataset, rng)
     epoch = table["epoch"].to_numpy().astype(np.int64)
     t_s = table["t_s"].to_numpy()
     rows = np.arange(n, len(table))
@@ -112,9 +129,13 @@ def build_windows(
         rows = rows[usable_rows(np.asarray(valid, dtype=bool), n + step)[rows]]
     past = rows[:, None] - np.arange(n, 0, -1)[None, :]  # (N, n) oldest first
     windows = imu_window_array(table, window)  # (T, window, 6): row k holds the interval (t_{k-1}, t_k]
+    ok = np.ones(len(table), bool) if valid is None else np.asarray(valid, dtype=bool)
+    lev = dataset.levelling
+    a = levelled(windows, aged_vectors(v_measured, ok, lev.dvl_age_s), interval_s(table), axes, lev.tau_s)
+    windows = np.concatenate([windows, a], axis=2)  # (T, window, 9): acc, gyro, levelled acceleration
     history = [windows[rows - j] for j in range(dataset.imu_intervals - 1, -1, -1)]
     return {
-        "imu": np.concatenate(history, axis=1).astype(np.float32),  # (N, imu_intervals * window, 6)
+        "imu": np.concatenate(history, axis=1).astype(np.float32),  # (N, imu_intervals * window, 9)
         "dvl_past": v_measured[past].astype(np.float32),  # (N, n, 3)
         "dvl_past_clean": v_clean[past].astype(np.float32),  # (N, n, 3) oracle only
         "target": v_clean[rows].astype(np.float32),  # (N, 3)
@@ -135,11 +156,22 @@ def make_dataset(
     tables = sorted(Path(ingested_dir).glob("*.parquet"), key=lambda p: mission_order(p.stem))
     if not tables:
         raise InputError(f"{ingested_dir}: no ingested missions (*.parquet); run the ingest stage")
+    loaded = [(path, pd.read_parquet(path)) for path in tables]
+    valids = [epoch_validity(table, path) for path, table in loaded]
+    # The IMU axes against the DVL's, from the measured vectors of every mission (the inputs, never a target).
+    logs = [
+        (
+            imu_window_array(table, window),
+            measured(table, dataset, mission_seed(seed, path.stem)),
+            ok,
+            interval_s(table),
+        )
+        for (path, table), ok in zip(loaded, valids)
+    ]
+    axes, axes_error = choose_axes(logs, dataset.levelling)
     parts, missions = [], []
-    for path in tables:
-        table = pd.read_parquet(path)
-        valid = epoch_validity(table, path)
-        part = build_windows(table, path.stem, dataset, outage, mission_seed(seed, path.stem), window, valid)
+    for (path, table), valid in zip(loaded, valids):
+        part = build_windows(table, path.stem, dataset, outage, mission_seed(seed, path.stem), window, valid, axes)
         parts.append(part)
         scheduled = outage_mask(table["epoch"].to_numpy()[dataset.n_past :], outage)
         missions.append(
@@ -163,6 +195,8 @@ def make_dataset(
         "n_outage": int(samples["is_outage"].sum()),
         "n_invalid": int(sum(m["invalid_epochs"] for m in missions)),
         "window": window,
+        "levelling_axes": list(axes),
+        "levelling_axes_error": axes_error,
         "dataset": asdict(dataset),
         "outage": asdict(outage),
         "seed": seed,

@@ -1,6 +1,7 @@
 """The samples' arrays: what the dataset stage writes and every later stage reads (`samples.npz`).
 
-One entry per DVL epoch k with n predecessors: the IMU window (N, L, 6), the n past measured DVL vectors
+One entry per DVL epoch k with n predecessors: the IMU window (N, L, 9: acc, gyro and the levelled
+acceleration of levelling.py), the n past measured DVL vectors
 (N, n, 3) and their clean versions (scoring only), the clean target (N, 3), the GT attitude (scoring
 only), the mission, epoch, time, DVL interval and whether k is an outage epoch.
 """
@@ -49,14 +50,14 @@ def load(path) -> dict[str, np.ndarray]:
 # Reflection across the vehicle's x-z plane (y -> -y): a turn to port becomes the same turn to starboard.
 # Velocity, specific force and the DVL vectors are vectors (y flips); the angular rate is a pseudovector
 # (its x and z components flip, y stays), so the sway that goes with the yaw rate keeps its sign.
-MIRROR_IMU = np.array([1, -1, 1, -1, 1, -1], dtype=np.float32)  # acc x, y, z, gyro x, y, z
+MIRROR_IMU = np.array([1, -1, 1, -1, 1, -1, 1, -1, 1], dtype=np.float32)  # acc, gyro, levelled acceleration
 MIRROR_VECTOR = np.array([1, -1, 1], dtype=np.float32)
 
 
 def mirrored(samples: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Return the samples reflected across the vehicle's x-z plane (the Earth's rate, 7e-5 rad/s, aside)."""
     out = dict(samples)
-    out["imu"] = samples["imu"] * MIRROR_IMU
+    out["imu"] = samples["imu"] * MIRROR_IMU[: samples["imu"].shape[2]]
     for name in ("dvl_past", "dvl_past_clean", "target"):
         out[name] = samples[name] * MIRROR_VECTOR
     return out

@@ -2,7 +2,7 @@
 
     f(batch) -> (N, 3) forecast body velocity [m/s]
 
-`batch` holds the rows to forecast: "imu" (N, L, 6), the L IMU samples since the last DVL epoch;
+`batch` holds the rows to forecast: "imu" (N, L, C >= 6), the L IMU samples up to the missing DVL epoch;
 "dvl_past" (N, n, 3), oldest first, the n DVL vectors the method sees (the measured ones, then its
 own forecasts during a long outage); "row" (N,), the rows' indices in the scored samples. The
 network (evaluation.forecasts) and the noise-floor oracle (evaluation.horizon) are forecasters of the
@@ -30,8 +30,8 @@ def baseline(name: str) -> Callable[[Forecaster], Forecaster]:
             if dvl_past.ndim != 3 or dvl_past.shape[1] < 1 or dvl_past.shape[2] != 3:
                 raise ValueError(f"dvl_past must be (N, n >= 1, 3), got {dvl_past.shape}")
             imu = np.asarray(batch["imu"], dtype=np.float64)
-            if imu.ndim != 3 or imu.shape[0] != dvl_past.shape[0] or imu.shape[2] != 6:
-                raise ValueError(f"imu must be (N={dvl_past.shape[0]}, L, 6), got {imu.shape}")
+            if imu.ndim != 3 or imu.shape[0] != dvl_past.shape[0] or imu.shape[2] < 6:
+                raise ValueError(f"imu must be (N={dvl_past.shape[0]}, L, C >= 6), got {imu.shape}")
             return f({**batch, "imu": imu, "dvl_past": dvl_past})
 
         checked.__name__, checked.__doc__ = f.__name__, f.__doc__

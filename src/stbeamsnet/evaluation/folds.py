@@ -27,12 +27,13 @@ from stbeamsnet import tracking
 from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import Fold, fold_samples, newest_imu
+from stbeamsnet.errors import ConfigError
 from stbeamsnet.evaluation.forecasts import draw_predictions, horizon_table, table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.io import atomic_file, write_json
 from stbeamsnet.model.export import export_onnx, export_torchscript, input_ranges
-from stbeamsnet.model.network import ModelConfig, check_config
+from stbeamsnet.model.network import ModelConfig, check_config, raw_channels
 from stbeamsnet.model.training import TrainConfig, fit, forecast
 from stbeamsnet.names import MODEL
 
@@ -107,6 +108,11 @@ def run_fold(
     fold = run.fold
     train_s, val_s, test_s = fold_samples(samples, fold, run.train_on, run.imu_len)
     check_config(run.model, imu_len=train_s["imu"].shape[1], dvl_len=train_s["dvl_past"].shape[1])
+    if train_s["imu"].shape[2] < raw_channels(run.model):
+        raise ConfigError(
+            f"model.levelled needs the levelled acceleration, and the dataset's IMU windows hold "
+            f"{train_s['imu'].shape[2]} channels: rerun the dataset stage (dvc repro dataset)"
+        )
     logger, run_id, mlflow_client = False, None, None
     if track is not None:
         from lightning.pytorch.loggers import MLFlowLogger
@@ -168,7 +174,8 @@ def run_fold(
             ranges = input_ranges(train_s["imu"], train_s["dvl_past"])
             export_torchscript(module, outputs.model_dir / "model.ts", meta, ranges=ranges)
             onnx_path = export_onnx(module, outputs.model_dir / "model.onnx", meta, ranges=ranges)
-            checks.update(export_checks(module, onnx_path, test_s))
+            board = {**test_s, "imu": test_s["imu"][:, :, : raw_channels(module.cfg)]}  # what the file takes
+            checks.update(export_checks(module, onnx_path, board))
     if track is not None:
         from stbeamsnet.plots import forecast_figure
 
@@ -190,7 +197,7 @@ def run_fold(
                 mlflow_client.log_artifact(run_id, str(path), folder)
         figure.unlink(missing_ok=True)
         if run.export:
-            register_model(mlflow_client, track, run_id, run, onnx_path, test_s, checks["val.rmse_mps"])
+            register_model(mlflow_client, track, run_id, run, onnx_path, board, checks["val.rmse_mps"])
         mlflow_client.set_terminated(run_id)
     return metrics
 

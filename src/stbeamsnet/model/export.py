@@ -1,7 +1,9 @@
 """Onboard export: a trained fold's forecast as one TorchScript file and one ONNX file, normalisation baked in.
 
-The file takes raw arrays, as the vehicle has them: the IMU window since the last DVL epoch (B, L, 6:
-acc x, y, z [m/s^2], gyro x, y, z [rad/s], oldest first, resampled to L samples) and the n previous
+The file takes raw arrays, as the vehicle has them: the IMU window since the last DVL epoch (B, L, C:
+acc x, y, z [m/s^2], gyro x, y, z [rad/s] and, for a model.levelled model, the levelling filter's
+acceleration x, y, z [m/s^2] (data/levelling.py, which the vehicle runs on its IMU stream); oldest first,
+resampled to L samples; meta.json names the channels) and the n previous
 DVL vectors (B, n, 3) [m/s], oldest first; it returns the body-frame velocity (B, 3) [m/s]. It loads
 with `torch.jit.load` alone (examples/onboard_forecast.py); `meta.json` inside it says the layout.
 
@@ -30,6 +32,7 @@ import numpy as np
 import torch
 
 from stbeamsnet.io import atomic_file
+from stbeamsnet.model.network import raw_channels
 from stbeamsnet.model.training import ForecastModule
 
 META = "meta.json"
@@ -42,6 +45,8 @@ FLAGS = {
 # The ONNX graph's extra flag, for what the TorchScript file raises on (module docstring).
 ONNX_FLAGS = {**FLAGS, 4: "dvl not finite: no forecast (NaN); runtime.OnnxForecast raises"}
 RANGE_MARGIN = 0.5  # "far outside": beyond the training range by more than this fraction of its span
+IMU_CHANNELS = ["acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z", "level_x", "level_y", "level_z"]
+IMU_UNITS = ["m/s^2"] * 3 + ["rad/s"] * 3 + ["m/s^2"] * 3
 
 
 class Forecast(torch.nn.Module):
@@ -63,7 +68,7 @@ class Forecast(torch.nn.Module):
 
 
 def input_ranges(imu: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[float]]:
-    """Return per-channel min and max of training IMU windows (N, L, 6) and past DVL vectors (N, n, 3)."""
+    """Return per-channel min and max of training IMU windows (N, L, C) and past DVL vectors (N, n, 3)."""
     return {
         "imu_min": imu.min(axis=(0, 1)).astype(float).tolist(),
         "imu_max": imu.max(axis=(0, 1)).astype(float).tolist(),
@@ -75,18 +80,20 @@ def input_ranges(imu: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[float]
 def _bounds(ranges: dict | None, key: str, channels: int, margin: float) -> tuple[torch.Tensor, torch.Tensor]:
     if ranges is None:  # no training ranges given: only shapes and finiteness are checked
         return torch.full((channels,), -torch.inf), torch.full((channels,), torch.inf)
-    lo, hi = torch.tensor(ranges[f"{key}_min"]), torch.tensor(ranges[f"{key}_max"])
+    # The dataset may hold more IMU channels than the model takes (a model without the levelled ones).
+    lo, hi = torch.tensor(ranges[f"{key}_min"][:channels]), torch.tensor(ranges[f"{key}_max"][:channels])
     return lo - margin * (hi - lo), hi + margin * (hi - lo)
 
 
 class Guarded(torch.nn.Module):
     """The exported forecast behind its input checks (module docstring); scripted, as tracing drops control flow."""
 
-    def __init__(self, forecast, imu_len: int, dvl_len: int, ranges: dict | None, margin: float):
+    def __init__(self, forecast, imu_len: int, imu_channels: int, dvl_len: int, ranges: dict | None, margin: float):
         super().__init__()
         self.forecast = forecast
-        self.imu_len, self.dvl_len = imu_len, dvl_len
-        for key, channels in (("imu", 6), ("dvl", 3)):
+        self.imu_len, self.imu_channels, self.dvl_len = imu_len, imu_channels, dvl_len
+        self.imu_layout = ", ".join(IMU_CHANNELS[:imu_channels])
+        for key, channels in (("imu", imu_channels), ("dvl", 3)):
             lo, hi = _bounds(ranges, key, channels, margin)
             self.register_buffer(f"{key}_lo", lo.float())
             self.register_buffer(f"{key}_hi", hi.float())
@@ -107,8 +114,10 @@ class Guarded(torch.nn.Module):
     @torch.jit.export
     def flags(self, imu: torch.Tensor, dvl: torch.Tensor) -> torch.Tensor:
         """Return each row's flag (B,): 0 the network answers, else why MA does; raise on what MA cannot answer."""
-        if imu.dim() != 3 or imu.size(1) != self.imu_len or imu.size(2) != 6:
-            raise ValueError(f"imu must be (B, {self.imu_len}, 6): acc x, y, z, gyro x, y, z; got {list(imu.shape)}")
+        if imu.dim() != 3 or imu.size(1) != self.imu_len or imu.size(2) != self.imu_channels:
+            raise ValueError(
+                f"imu must be (B, {self.imu_len}, {self.imu_channels}): {self.imu_layout}; got {list(imu.shape)}"
+            )
         if dvl.dim() != 3 or dvl.size(1) != self.dvl_len or dvl.size(2) != 3:
             raise ValueError(f"dvl must be (B, {self.dvl_len}, 3): the past DVL vectors; got {list(dvl.shape)}")
         if imu.size(0) != dvl.size(0):
@@ -147,11 +156,12 @@ def metadata(
     return {
         "inputs": {
             "imu": {
-                "shape": ["B", hp.imu_len, 6],
-                "channels": ["acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z"],
-                "units": ["m/s^2"] * 3 + ["rad/s"] * 3,
-                "meaning": "IMU samples of the interval since the last DVL epoch, oldest first, "
-                f"resampled by timestamp to {hp.imu_len} samples",
+                "shape": ["B", hp.imu_len, raw_channels(module.cfg)],
+                "channels": IMU_CHANNELS[: raw_channels(module.cfg)],
+                "units": IMU_UNITS[: raw_channels(module.cfg)],
+                "meaning": "IMU samples of the intervals up to the missing DVL epoch, oldest first, "
+                f"resampled by timestamp to {hp.imu_len} samples; level_*: the levelling filter's acceleration "
+                "(specific force plus its gravity estimate, in the DVL's axes: stbeamsnet.data.levelling)",
             },
             "dvl": {
                 "shape": ["B", hp.dvl_len, 3],
@@ -185,12 +195,12 @@ def export_torchscript(
     module = module.cpu().eval()
     hp = module.hparams
     # Traced on a batch of 2: shapes are read at run time, so any batch size works (tests check 1 and more).
-    example = (torch.zeros(2, hp.imu_len, 6), torch.zeros(2, hp.dvl_len, 3))
+    example = (torch.zeros(2, hp.imu_len, raw_channels(module.cfg)), torch.zeros(2, hp.dvl_len, 3))
     with warnings.catch_warnings():
         # The patch embedding's padding depends on the window length alone, fixed for the file.
         warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
         traced = torch.jit.trace(Forecast(module).eval(), example, check_trace=False)
-    guarded = torch.jit.script(Guarded(traced, hp.imu_len, hp.dvl_len, ranges, margin).eval())
+    guarded = torch.jit.script(Guarded(traced, hp.imu_len, raw_channels(module.cfg), hp.dvl_len, ranges, margin).eval())
     guarded = torch.jit.freeze(guarded, preserved_attrs=["forecast_flagged", "flags"])
     with atomic_file(Path(path), "wb") as f:
         torch.jit.save(guarded, f, _extra_files={META: json.dumps(metadata(module, extra, ranges, margin), indent=2)})
@@ -201,12 +211,13 @@ def export_torchscript(
 def export_onnx(
     module, path: Path, extra: dict | None = None, ranges: dict | None = None, margin: float = RANGE_MARGIN
 ) -> Path:
-    """Return `path` after writing the module's forecast there as an ONNX file: inputs `imu` (B, L, 6) and `dvl`
+    """Return `path` after writing the module's forecast there as an ONNX file: inputs `imu` (B, L, C) and `dvl`
     (B, n, 3) float32, outputs `velocity` (B, 3) and `flag` (B,) int64, the metadata as the `meta.json` property."""
     module = module.cpu().eval()
     hp = module.hparams
-    guarded = OnnxGuarded(Forecast(module), hp.imu_len, hp.dvl_len, ranges, margin).eval()
-    example = (torch.zeros(2, hp.imu_len, 6), torch.zeros(2, hp.dvl_len, 3))
+    channels = raw_channels(module.cfg)
+    guarded = OnnxGuarded(Forecast(module), hp.imu_len, channels, hp.dvl_len, ranges, margin).eval()
+    example = (torch.zeros(2, hp.imu_len, channels), torch.zeros(2, hp.dvl_len, 3))
     batch = torch.export.Dim("B")
     quiet = [logging.getLogger(name) for name in ("torch.onnx", "torch.export", "torch._export")]
     levels = [log.level for log in quiet]

@@ -46,11 +46,24 @@ class ModelConfig:
     # attitude increments since every sample, so since every past DVL vector)
     rotation: bool = True  # add the products of each gyro axis with each axis of the mean past DVL vector as
     # channels: the terms of the body frame's transport acceleration -omega x v (rotation_terms)
+    levelled: bool = True  # take the levelled acceleration (the dataset's IMU channels 6..8, data/levelling.py)
+    # as channels; false: the 6 raw channels alone, as in the paper
 
 
 # The paper's Table 1, which the paper setup (paper_setup.model), the tests and the benchmarks name.
 TABLE1 = ModelConfig(
-    alpha=2, beta=1, gamma=1, D=128, h=8, ffe=256, b=2, k=3, dvl_gamma=1, integrals=False, rotation=False
+    alpha=2,
+    beta=1,
+    gamma=1,
+    D=128,
+    h=8,
+    ffe=256,
+    b=2,
+    k=3,
+    dvl_gamma=1,
+    integrals=False,
+    rotation=False,
+    levelled=False,
 )
 
 
@@ -68,7 +81,7 @@ def check_config(cfg: ModelConfig, imu_len: int, dvl_len: int) -> None:
     """Returns nothing; raises ConfigError naming the model.<key> if cfg cannot take these lengths."""
     for f in fields(cfg):
         v = getattr(cfg, f.name)
-        if f.name in ("integrals", "rotation"):
+        if f.name in ("integrals", "rotation", "levelled"):
             if not isinstance(v, bool):
                 raise ConfigError(f"model.{f.name} must be true or false, got {v!r}")
             continue
@@ -183,7 +196,7 @@ def rotation_terms(imu: torch.Tensor, dvl: torch.Tensor) -> torch.Tensor:
     """Returns the 9 products gyro_i * v_j (B, L, 9) of every IMU sample with the mean past DVL vector v.
 
     In the body frame dv/dt = a - omega x v: on the real logs the along-track velocity change follows
-    yaw rate x lateral velocity (correlation up to 0.67 per trajectory), which the two branches see only
+    yaw rate x lateral velocity (correlation up to 0.68 per trajectory), which the two branches see only
     apart. All nine products rather than the cross product, so that IMU and DVL axis conventions that
     differ (a flipped axis) still give each term its own learnable sign.
     """
@@ -191,9 +204,21 @@ def rotation_terms(imu: torch.Tensor, dvl: torch.Tensor) -> torch.Tensor:
     return (imu[:, :, 3:6, None] * v[:, None, None, :]).flatten(2)  # (B, L, 9), gyro-major
 
 
+def raw_channels(cfg: ModelConfig) -> int:
+    """Returns how many of the dataset's IMU channels the model takes: acc and gyro, and the levelled acceleration."""
+    return 9 if cfg.levelled else 6
+
+
 def input_channels(imu: torch.Tensor, dvl: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
-    """Returns the IMU branch's input (B, L, C) before normalisation: the 6 raw channels, then the rotation terms
-    (model.rotation), then the integrals of all of them (model.integrals)."""
+    """Returns the IMU branch's input (B, L, C) before normalisation: the raw channels it takes (raw_channels;
+    more in `imu` are dropped), then the rotation terms (model.rotation), then the integrals of all of them
+    (model.integrals)."""
+    if imu.shape[2] < raw_channels(cfg):
+        raise ValueError(
+            f"the IMU windows hold {imu.shape[2]} channels and model.levelled needs {raw_channels(cfg)}: "
+            "acc, gyro and the levelled acceleration of the dataset stage (rerun it: dvc repro dataset)"
+        )
+    imu = imu[:, :, : raw_channels(cfg)]
     if cfg.rotation:
         imu = torch.cat([imu, rotation_terms(imu, dvl)], dim=2)
     if cfg.integrals:
@@ -202,5 +227,5 @@ def input_channels(imu: torch.Tensor, dvl: torch.Tensor, cfg: ModelConfig) -> to
 
 
 def n_input_channels(cfg: ModelConfig) -> int:
-    """Returns the channel count C of input_channels for 6 IMU channels."""
-    return (6 + 9 * cfg.rotation) * (2 if cfg.integrals else 1)
+    """Returns the channel count C of input_channels."""
+    return (raw_channels(cfg) + 9 * cfg.rotation) * (2 if cfg.integrals else 1)

@@ -45,6 +45,8 @@ class OnnxForecast:
         self.meta = json.loads(self.session.get_modelmeta().custom_metadata_map[META])
         self.imu_len = self.meta["inputs"]["imu"]["shape"][1]
         self.dvl_len = self.meta["inputs"]["dvl"]["shape"][1]
+        self.imu_channels = self.meta["inputs"]["imu"]["shape"][2]
+        self.imu_layout = ", ".join(self.meta["inputs"]["imu"]["channels"])
 
     def __call__(self, imu: np.ndarray, dvl: np.ndarray) -> np.ndarray:
         """Return the velocity (B, 3) [m/s]: the network's, or MA where a row's flag is not 0."""
@@ -54,8 +56,10 @@ class OnnxForecast:
         """Return the velocity (B, 3) [m/s] and each row's flag (B,); raise ValueError on what MA cannot answer."""
         imu = np.ascontiguousarray(imu, dtype=np.float32)
         dvl = np.ascontiguousarray(dvl, dtype=np.float32)
-        if imu.ndim != 3 or imu.shape[1] != self.imu_len or imu.shape[2] != 6:
-            raise ValueError(f"imu must be (B, {self.imu_len}, 6): acc x, y, z, gyro x, y, z; got {list(imu.shape)}")
+        if imu.ndim != 3 or imu.shape[1] != self.imu_len or imu.shape[2] != self.imu_channels:
+            raise ValueError(
+                f"imu must be (B, {self.imu_len}, {self.imu_channels}): {self.imu_layout}; got {list(imu.shape)}"
+            )
         if dvl.ndim != 3 or dvl.shape[1] != self.dvl_len or dvl.shape[2] != 3:
             raise ValueError(f"dvl must be (B, {self.dvl_len}, 3): the past DVL vectors; got {list(dvl.shape)}")
         if imu.shape[0] != dvl.shape[0]:

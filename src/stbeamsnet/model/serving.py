@@ -28,7 +28,7 @@ ARTIFACT = "onnx"  # the pyfunc's artifact key of the model.onnx file
 
 
 class OnnxPyfunc(mlflow.pyfunc.PythonModel):
-    """predict({"imu": (B, L, 6), "dvl": (B, n, 3)}) -> {"velocity": (B, 3) [m/s], "flag": (B,)}.
+    """predict({"imu": (B, L, C), "dvl": (B, n, 3)}) -> {"velocity": (B, 3) [m/s], "flag": (B,)}.
 
     predict has no type hints, which MLflow warns of (its own filter shows the warning whatever ours say):
     the signature declares the tensors, and hints would validate the inputs a second time.
@@ -45,18 +45,18 @@ class OnnxPyfunc(mlflow.pyfunc.PythonModel):
         return {"velocity": velocity, "flag": flag}
 
 
-def signature(imu_len: int, dvl_len: int) -> ModelSignature:
+def signature(imu_len: int, dvl_len: int, imu_channels: int) -> ModelSignature:
     """Return the signature: IMU window and past DVL vectors in, velocity and flag out."""
     f32 = np.dtype(np.float32)
     return ModelSignature(
-        inputs=Schema([TensorSpec(f32, (-1, imu_len, 6), "imu"), TensorSpec(f32, (-1, dvl_len, 3), "dvl")]),
+        inputs=Schema([TensorSpec(f32, (-1, imu_len, imu_channels), "imu"), TensorSpec(f32, (-1, dvl_len, 3), "dvl")]),
         outputs=Schema([TensorSpec(f32, (-1, 3), "velocity"), TensorSpec(np.dtype(np.int64), (-1,), "flag")]),
     )
 
 
 def log_model(uri: str, run_id: str, onnx_path: Path, example: dict[str, np.ndarray], name: str = "model"):
     """Return the ModelInfo of the pyfunc logged in run `run_id` of the store `uri` around `onnx_path`, with its
-    signature and `example` ({"imu": (1, L, 6), "dvl": (1, n, 3)}) as input example."""
+    signature and `example` ({"imu": (1, L, C), "dvl": (1, n, 3)}) as input example."""
     mlflow.set_tracking_uri(uri)
     imu_len, dvl_len = example["imu"].shape[1], example["dvl"].shape[1]
     requirements = [f"{p}=={version(p)}" for p in ("mlflow", "onnxruntime", "numpy")]
@@ -68,7 +68,7 @@ def log_model(uri: str, run_id: str, onnx_path: Path, example: dict[str, np.ndar
         run_id=run_id,
         python_model=OnnxPyfunc(),
         artifacts={ARTIFACT: str(onnx_path)},
-        signature=signature(imu_len, dvl_len),
+        signature=signature(imu_len, dvl_len, example["imu"].shape[2]),
         input_example={k: np.asarray(v, dtype=np.float32) for k, v in example.items()},
         pip_requirements=requirements,  # named: inferring them loads the model in a subprocess
     )

@@ -26,7 +26,7 @@ from stbeamsnet.data.beams import NoiseConfig, redraw_past
 from stbeamsnet.data.samples import concat, mirrored
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
-from stbeamsnet.model.network import ModelConfig, STBeamsNet, input_channels, n_input_channels
+from stbeamsnet.model.network import ModelConfig, STBeamsNet, input_channels, n_input_channels, raw_channels
 
 # Lightning's advice that does not apply here: the fingerprint lives beside the checkpoints, and
 # a few hundred samples make few batches.
@@ -100,20 +100,24 @@ def exports(cfg: TrainConfig, seed: int) -> bool:
 
 
 def channel_stats(imu: np.ndarray, dvl_past: np.ndarray, model: ModelConfig, stats: dict) -> dict[str, list[float]]:
-    """Return imu_mean and imu_std (C,) of input_channels: the given ones of the 6 raw channels, then those of the
-    added channels (rotation terms, integrals), each normalised by its own spread on the given samples."""
+    """Return imu_mean and imu_std (C,) of input_channels: the given ones of the raw channels the model takes, then
+    those of the added channels (rotation terms, integrals), each normalised by its own spread on the given samples."""
+    raw = raw_channels(model)
     total, total_sq, count = 0.0, 0.0, 0
     for i in range(0, len(imu), 512):  # in chunks: 30 channels of every fit sample in float64 would be 0.3 GB
         values = input_channels(
             torch.from_numpy(np.ascontiguousarray(imu[i : i + 512], dtype=np.float32)),
             torch.from_numpy(np.ascontiguousarray(dvl_past[i : i + 512], dtype=np.float32)),
             model,
-        )[:, :, 6:].double()
+        )[:, :, raw:].double()
         total, total_sq = total + values.sum(dim=(0, 1)), total_sq + (values**2).sum(dim=(0, 1))
         count += values.shape[0] * values.shape[1]
     mean = (total / count).numpy()
     std = np.maximum(np.sqrt(np.maximum((total_sq / count).numpy() - mean**2, 0.0)), 1e-6)
-    return {"imu_mean": [*stats["imu_mean"][:6], *mean.tolist()], "imu_std": [*stats["imu_std"][:6], *std.tolist()]}
+    return {
+        "imu_mean": [*stats["imu_mean"][:raw], *mean.tolist()],
+        "imu_std": [*stats["imu_std"][:raw], *std.tolist()],
+    }
 
 
 def residual_stats(target: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[float]]:
@@ -141,7 +145,8 @@ class ForecastModule(L.LightningModule):
         self.save_hyperparameters()
         if target not in ("residual", "velocity"):
             raise ConfigError(f"train.target must be 'residual' or 'velocity', got {target!r}")
-        self.cfg = cfg = ModelConfig(**{"rotation": False, **model})  # a checkpoint older than the key had none
+        # A checkpoint older than a key had none of what it adds.
+        self.cfg = cfg = ModelConfig(**{"rotation": False, "levelled": False, **model})
         self.net = STBeamsNet(cfg, imu_len=imu_len, imu_channels=n_input_channels(cfg), dvl_len=dvl_len, dvl_channels=3)
         for name in ("imu_mean", "imu_std", "v_mean", "v_std", "r_mean", "r_std"):
             self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
@@ -287,8 +292,9 @@ def fit(
             ]
         )
     stats = {**stats, **residual_stats(train["target"], train["dvl_past"])}
-    if model.integrals or model.rotation:  # the added channels are normalised by their own spread on the fit samples
-        stats = {**stats, **channel_stats(train["imu"], train["dvl_past"], model, stats)}
+    # The raw channels the model takes keep the split's statistics; the added ones get their own spread on the fit
+    # samples.
+    stats = {**stats, **channel_stats(train["imu"], train["dvl_past"], model, stats)}
     module = ForecastModule(
         asdict(model),
         stats,
