@@ -30,7 +30,13 @@ def test_profiles_change_what_they_claim():
     assert full == default
     assert paper["simulate"]["duration_s"] * paper["simulate"]["n_missions"] == pytest.approx(13887, abs=10)
     table1 = {"alpha": 2, "beta": 1, "gamma": 1, "D": 128, "h": 8, "ffe": 256, "b": 2, "k": 3}
-    assert paper["paper_setup"]["model"] == {**table1, "dvl_gamma": 1, "integrals": False, "rotation": False}
+    assert paper["paper_setup"]["model"] == {
+        **table1,
+        "dvl_gamma": 1,
+        "integrals": False,
+        "rotation": False,
+        "levelled": False,
+    }
 
 
 def test_override_reaches_the_composition():

@@ -57,7 +57,7 @@ def entry(tmp_path_factory):
         fold=fold,
         seed=1,
         method="st_beamsnet",
-        model=ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False),
+        model=ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True),
         train=TrainConfig(batch_size=16, max_epochs=2, patience=5, threads=1),
         noise=NoiseConfig(),
         draws=1,
@@ -117,7 +117,7 @@ def test_the_run_has_its_model_registered_its_dataset_and_its_source(entry):
     info = mlflow.models.get_model_info(f"models:/{NAME}@{tracking.BEST}")
     assert info.signature.inputs.input_names() == ["imu", "dvl"]
     assert info.signature.outputs.input_names() == ["velocity", "flag"]
-    assert info.signature.inputs.inputs[0].shape == (-1, 2 * WINDOW, 6)
+    assert info.signature.inputs.inputs[0].shape == (-1, 2 * WINDOW, 9)  # acc, gyro, levelled acceleration
 
 
 def test_the_best_alias_goes_to_the_lowest_validation_rmse_of_the_newest_version_per_entry(tmp_path):

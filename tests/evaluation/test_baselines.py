@@ -49,8 +49,10 @@ def test_every_baseline_returns_one_vector_per_epoch(name):
 def test_bad_shapes_are_refused():
     with pytest.raises(ValueError, match=r"dvl_past must be \(N, n >= 1, 3\)"):
         BASELINES["ma"]({"imu": IMU, "dvl_past": np.zeros((2, 3))})
-    with pytest.raises(ValueError, match=r"imu must be \(N=2, L, 6\)"):
+    with pytest.raises(ValueError, match=r"imu must be \(N=2, L, C >= 6\)"):
         BASELINES["ma"]({"imu": np.zeros((3, 100, 6)), "dvl_past": DVL})
+    with pytest.raises(ValueError, match=r"imu must be \(N=2, L, C >= 6\), got \(2, 100, 5\)"):
+        BASELINES["ma"]({"imu": np.zeros((2, 100, 5)), "dvl_past": DVL})
 
 
 def test_a_new_method_is_added_in_one_place():

@@ -38,7 +38,7 @@ def tiny_module(samples) -> ForecastModule:
     torch.manual_seed(0)
     stats = {**fit_stats(samples["imu"], samples["target"]), **residual_stats(samples["target"], samples["dvl_past"])}
     return ForecastModule(
-        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)),
+        asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True)),
         stats,
         imu_len=10,
         dvl_len=3,
