@@ -4,7 +4,9 @@ statistics and raw inputs (64 rows, IMU window 10, 3 past DVL vectors) of the ex
 import numpy as np
 import pandas as pd
 
+from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
 from stbeamsnet.data.ingest import window_columns
+from stbeamsnet.data.samples import concat
 
 STATS = {
     "imu_mean": [0.1, -0.2, -9.8, 0.0, 0.01, -0.01],
@@ -31,3 +33,24 @@ def mission_table(n_epochs: int, window: int = 10, seed: int = 0, offset: float 
     imu = rng.normal(size=(n_epochs, 6 * window))
     frame = pd.DataFrame(table)
     return pd.concat([frame, pd.DataFrame(imu, columns=window_columns(window))], axis=1)
+
+
+def mission_samples(
+    missions: list[str], n_epochs: int, window: int = 8, offset_step: float = 0.0, seeds: list[int] | None = None
+) -> dict:
+    """Return the samples (default dataset settings) of one mission_table per name: mission i with its
+    velocities at offset offset_step * i, its table and noise from seeds[i] (default i)."""
+    seeds = list(range(len(missions))) if seeds is None else seeds
+    return concat(
+        [
+            build_windows(
+                mission_table(n_epochs, window=window, seed=s, offset=offset_step * i),
+                m,
+                DatasetConfig(),
+                OutageConfig(),
+                np.random.default_rng(s),
+                window=window,
+            )
+            for i, (m, s) in enumerate(zip(missions, seeds))
+        ]
+    )

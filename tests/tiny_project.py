@@ -7,12 +7,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
-from stbeamsnet.data.samples import concat, save
+from stbeamsnet.data.samples import save
 from stbeamsnet.data.split import make_split
-from tables import mission_table
+from tables import mission_samples
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSIONS = ["Trajectory1", "Trajectory2", "Trajectory3"]
@@ -31,19 +28,8 @@ def tiny_inputs(
     """Write three small missions' samples and the folds of `test_missions` under `folder`; return the
     overrides that point every stage's paths there (the outs' only with `relative_outs` false), on
     profile=tiny and one torch thread."""
-    parts = [
-        build_windows(
-            mission_table(48, window=8, seed=i, offset=0.1 * i),
-            m,
-            DatasetConfig(),
-            OutageConfig(),
-            np.random.default_rng(i),
-            window=8,
-        )
-        for i, m in enumerate(MISSIONS)
-    ]
     (folder / "dataset").mkdir(parents=True)
-    save(concat(parts), folder / "dataset" / "samples.npz")
+    save(mission_samples(MISSIONS, 48, offset_step=0.1), folder / "dataset" / "samples.npz")
     make_split(folder / "dataset", folder / "split", list(test_missions), 1, train_on="all")
     outs = ("models", "forecasts", "predictions", "fold_metrics", "horizon", "tuning", "figures")
     return [

@@ -3,11 +3,10 @@ import json
 import numpy as np
 import pytest
 
-from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
-from stbeamsnet.data.samples import concat, save
+from stbeamsnet.data.samples import save
 from stbeamsnet.data.split import fit_stats, make_folds, make_split, read_folds
 from stbeamsnet.errors import ConfigError
-from tables import mission_table
+from tables import mission_samples
 
 MISSIONS = [f"Trajectory{i}" for i in range(1, 6)]
 
@@ -31,18 +30,7 @@ def test_folds_refuse_unknown_missions_and_impossible_validation():
 
 def test_no_test_sample_reaches_training_validation_or_statistics(tmp_path):
     # Each mission's velocities sit at their own offset, so any leak shows in the statistics.
-    parts = [
-        build_windows(
-            mission_table(24, window=8, seed=i, offset=10.0 * i),
-            m,
-            DatasetConfig(),
-            OutageConfig(),
-            np.random.default_rng(i),
-            window=8,
-        )
-        for i, m in enumerate(MISSIONS)
-    ]
-    samples = concat(parts)
+    samples = mission_samples(MISSIONS, 24, offset_step=10.0)
     (tmp_path / "dataset").mkdir()
     save(samples, tmp_path / "dataset" / "samples.npz")
     make_split(tmp_path / "dataset", tmp_path / "split", MISSIONS, 1, train_on="all")

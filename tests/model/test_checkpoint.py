@@ -1,34 +1,19 @@
 """A checkpoint cut short by a kill during its write restarts the fold from scratch, with a warning."""
 
-import numpy as np
 import pytest
 import torch
 
-from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
-from stbeamsnet.data.samples import concat
 from stbeamsnet.data.split import fit_stats
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.training import TrainConfig, fit
-from tables import mission_table
+from tables import mission_samples
 
 TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)
 CFG = TrainConfig(max_epochs=3, batch_size=16, patience=10, schedule="constant")  # a run cut short by max_epochs
 
 
 def samples(seeds):
-    return concat(
-        [
-            build_windows(
-                mission_table(40, window=10, seed=s),
-                f"M{s}",
-                DatasetConfig(),
-                OutageConfig(),
-                np.random.default_rng(s),
-                10,
-            )
-            for s in seeds
-        ]
-    )
+    return mission_samples([f"M{s}" for s in seeds], 40, window=10, seeds=seeds)
 
 
 TRAIN, VAL = samples([1, 2]), samples([3])

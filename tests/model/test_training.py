@@ -6,8 +6,6 @@ import pytest
 import torch
 
 from stbeamsnet.data.beams import NoiseConfig
-from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
-from stbeamsnet.data.samples import concat
 from stbeamsnet.data.split import fit_stats
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.network import ModelConfig, input_channels, integrals, rotation_terms
@@ -21,25 +19,13 @@ from stbeamsnet.model.training import (
     forecast,
     load_module,
 )
-from tables import mission_table
+from tables import mission_samples
 
 TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)
 
 
 def samples(seeds):
-    return concat(
-        [
-            build_windows(
-                mission_table(40, window=10, seed=s),
-                f"M{s}",
-                DatasetConfig(),
-                OutageConfig(),
-                np.random.default_rng(s),
-                window=10,
-            )
-            for s in seeds
-        ]
-    )
+    return mission_samples([f"M{s}" for s in seeds], 40, window=10, seeds=seeds)
 
 
 TRAIN, VAL = samples([1, 2]), samples([3])
