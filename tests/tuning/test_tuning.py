@@ -448,25 +448,33 @@ def test_three_workers_started_at_once_on_a_new_storage_survive_one_killed_insid
     assert sorted(children(study_dir)) == [t.number for t in trials]  # one MLflow run per trial: none ran twice
 
 
-def stop_between_writes(worker, sqlite_path: str | None, deadline: float) -> None:
-    """SIGSTOP the worker, again until it holds no SQLite lock: a process stopped inside a read or a write blocks
-    every other process's commit (SQLite's rule, not the takeover this test is about)."""
+def stop_between_writes(worker, storage: str, kind: str, deadline: float) -> None:
+    """SIGSTOP the worker, again until it holds no lock of the storage: a process stopped inside a SQLite read or
+    write blocks every other process's commit (SQLite's rule), and one stopped holding the journal's lock file
+    would have it broken under it (the takeover of a dead process's lock); neither is what this test is about."""
     while True:
         os.kill(worker.pid, signal.SIGSTOP)
-        if sqlite_path is None:
+        if not storage_locked(storage, kind):
             return
+        assert time.monotonic() < deadline, "the worker held the storage's lock at every stop"
+        os.kill(worker.pid, signal.SIGCONT)
+        time.sleep(0.05)
+
+
+def storage_locked(storage: str, kind: str) -> bool:
+    """Return True while some process holds the SQLite database's lock or the journal file's lock."""
+    if kind == "journal":
+        return os.path.lexists(storage + ".lock")  # JournalFileSymlinkLock: the link exists while it is held
+    try:
+        db = sqlite3.connect(storage, timeout=0.2, isolation_level=None)
         try:
-            db = sqlite3.connect(sqlite_path, timeout=0.2, isolation_level=None)
-            try:
-                db.execute("BEGIN EXCLUSIVE")  # no other reader nor writer: a commit would go through
-                db.execute("ROLLBACK")
-            finally:
-                db.close()
-            return
-        except sqlite3.OperationalError:
-            assert time.monotonic() < deadline, "the worker held the database's lock at every stop"
-            os.kill(worker.pid, signal.SIGCONT)
-            time.sleep(0.05)
+            db.execute("BEGIN EXCLUSIVE")  # no other reader nor writer: a commit would go through
+            db.execute("ROLLBACK")
+        finally:
+            db.close()
+        return False
+    except sqlite3.OperationalError:
+        return True
 
 
 @pytest.mark.parametrize("kind", ["sqlite", "journal"])
@@ -483,7 +491,7 @@ def test_a_stalled_worker_whose_trial_another_process_failed_goes_on_and_the_ret
         if running:
             break
         time.sleep(0.05)
-    stop_between_writes(worker, storage if kind == "sqlite" else None, deadline)
+    stop_between_writes(worker, storage, kind, deadline)
     time.sleep(3.5)  # past the 2 s grace of a 1 s heartbeat, in SQLite's whole seconds too
     optuna.storages.fail_stale_trials(study)  # what any other process of the study does before each trial
     stalled = study.get_trials()[running[0].number]
