@@ -35,9 +35,9 @@ def high_pass(x: np.ndarray, width: int = 9) -> np.ndarray:
     return x - np.convolve(x, kernel, "same") / np.convolve(np.ones_like(x), kernel, "same")
 
 
-def levelled_change(imu: np.ndarray, dvl: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
-    """Return the interval means (K - 1, 2) of a - omega x v in x and y, the DVL change they forecast, and the
-    sign pattern of the IMU axes (of PATTERNS) whose forecast is closest to it."""
+def levelled_change(imu: np.ndarray, dvl: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, str]:
+    """Return the interval means (K - 1, 2) of a - omega x v in x and y, in the sign pattern of the IMU axes (of
+    PATTERNS) whose means are closest to the DVL change, and that pattern."""
     cfg = LevellingConfig()
     t_imu, t_dvl = imu[:, 0], dvl[:, 0]
     dt = np.diff(t_imu, prepend=t_imu[0] - np.median(np.diff(t_imu)))
@@ -54,7 +54,7 @@ def levelled_change(imu: np.ndarray, dvl: np.ndarray, edges: np.ndarray) -> tupl
         error = np.nansum((means - dv) ** 2)
         if best is None or error < best[0]:
             best = (error, means, " ".join(f"{s:+.0f}" for s in signs))
-    return best[1], dv, best[2]
+    return best[1], best[2]
 
 
 def correlations(folder: Path) -> dict[str, float]:
@@ -76,7 +76,7 @@ def correlations(folder: Path) -> dict[str, float]:
         "dv_x ~ r v_y": (interval_mean(imu[:, 6] * v_y), dv[:, 0]),
         "dv_y ~ f_y - g phi": (interval_mean(imu[:, 2] - G * phi), dv[:, 1]),
     }
-    means, _, axes = levelled_change(imu, dvl, edges)
+    means, axes = levelled_change(imu, dvl, edges)
     terms["dv_x ~ a_x - (omega x v)_x"] = (means[:, 0], dv[:, 0])
     out = {}
     for name, (a, b) in terms.items():
