@@ -118,6 +118,8 @@ train:
   mirror: false
   val_draws: 3
   ema_decay: 0.98
+  rollout: 0.1
+  rollout_s: 30
 paper_setup:
   seeds:
   - 42
@@ -148,6 +150,7 @@ paper_setup:
     mirror: false
     val_draws: 1
     ema_decay: 0.0
+    rollout: 0.0
     export: none
 evaluate:
   noise_draws: 5

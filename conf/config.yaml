@@ -118,13 +118,15 @@ train:
   mirror: false           # also train on every fit sample reflected across the vehicle's x-z plane
   val_draws: 3            # validation under this many noise draws (the dataset's, then fixed fresh ones)
   ema_decay: 0.98         # validate, keep and forecast the weights' moving average over the last ~50 steps (0: off)
+  rollout: 0.1            # share of fit samples fed, from the 2nd epoch on, the model's own recursive forecasts as past vectors
+  rollout_s: ${horizon.max_s}  # the length of those rollouts' outages [epochs]
 
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
   seeds: [42]
   model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false, rotation: false, levelled: false}   # Table 1
   train: {lr: 0.001, batch_size: 64, max_epochs: 3, patience: 3, target: residual, fresh_noise: false,
           imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant, mirror: false,
-          val_draws: 1, ema_decay: 0.0, export: none}   # a reproduction row: the configured model is the one to fly
+          val_draws: 1, ema_decay: 0.0, rollout: 0.0, export: none}   # a reproduction row: the configured model is the one to fly
 
 evaluate:
   noise_draws: 5          # test DVL noise realisations per outage epoch; draw 0 is the dataset's (the paper's protocol)

@@ -18,6 +18,7 @@ from stbeamsnet.model.training import (
     fit,
     forecast,
     load_module,
+    rolled_out,
 )
 from tables import mission_samples
 
@@ -58,10 +59,20 @@ class StopAfter(L.Callback):
             trainer.should_stop = True
 
 
-@pytest.mark.parametrize("schedule, noise", [("constant", None), ("onecycle", None), ("constant", NoiseConfig())])
-def test_resumed_run_equals_an_unbroken_one(tmp_path, schedule, noise):
-    # The learning-rate schedule and the fresh noise draws resume where they stopped, not from the start.
-    cfg = TrainConfig(max_epochs=4, batch_size=16, patience=10, schedule=schedule, fresh_noise=noise is not None)
+@pytest.mark.parametrize(
+    "schedule, noise, rollout",
+    [
+        ("constant", None, 0.0),
+        ("onecycle", None, 0.0),
+        ("constant", NoiseConfig(), 0.0),
+        ("constant", NoiseConfig(), 0.5),
+    ],
+)
+def test_resumed_run_equals_an_unbroken_one(tmp_path, schedule, noise, rollout):
+    # The learning-rate schedule, the fresh noise draws and the rollouts resume where they stopped, not from the start.
+    cfg = TrainConfig(
+        max_epochs=4, batch_size=16, patience=10, schedule=schedule, fresh_noise=noise is not None, rollout=rollout
+    )
     unbroken = fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "a", progress=False, noise=noise)
     fit(
         TRAIN,
@@ -79,6 +90,36 @@ def test_resumed_run_equals_an_unbroken_one(tmp_path, schedule, noise):
     resumed = fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "b", progress=False, noise=noise)
     assert torch.load(tmp_path / "b" / "last.ckpt", weights_only=True)["epoch"] == 3
     assert torch.equal(weights(unbroken), weights(resumed))
+    if rollout:  # and they change what is learnt
+        plain = fit(TRAIN, VAL, STATS, TINY, replace(cfg, rollout=0.0), seed=3, progress=False, noise=noise)
+        assert not torch.equal(weights(unbroken), weights(plain))
+
+
+def test_rollouts_feed_a_share_of_the_fit_samples_the_models_own_recursive_forecasts():
+    module = fit(TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=1, batch_size=16), seed=3, progress=False)
+    past = TRAIN["dvl_past"].astype(np.float32)
+    out = rolled_out(module, TRAIN, past, TrainConfig(rollout=0.5, rollout_s=5), np.random.default_rng(0))
+    changed = np.any(out != past, axis=(1, 2))
+    # Half of the 4 in 5 samples that are a step or more into an outage.
+    assert 0.3 < changed.mean() < 0.5
+    first = np.r_[True, (TRAIN["mission"][1:] != TRAIN["mission"][:-1]) | (np.diff(TRAIN["epoch"]) != 1)]
+    assert not changed[first].any()  # a mission's first sample has nothing of its own to be fed
+    # Where two samples in a row are rolled out, the second's past is the first's shifted by the module's forecast
+    # of the first from that past; one that is the first step of its outage keeps the measured vectors older than it.
+    chained = np.flatnonzero(changed[1:] & changed[:-1]) + 1
+    assert len(chained) > 3
+    own = forecast(module, TRAIN["imu"][chained - 1], out[chained - 1])
+    np.testing.assert_allclose(out[chained, -1], own, atol=1e-5)
+    np.testing.assert_array_equal(out[chained, :-1], out[chained - 1, 1:])
+    single = np.flatnonzero(changed[1:] & ~changed[:-1]) + 1
+    steps_one = single[np.all(out[single, :-1] == past[single - 1, 1:], axis=(1, 2))]
+    assert len(steps_one) > 0
+    np.testing.assert_allclose(
+        out[steps_one, -1], forecast(module, TRAIN["imu"][steps_one - 1], past[steps_one - 1]), atol=1e-5
+    )
+    assert np.array_equal(TRAIN["dvl_past"], samples([1, 2])["dvl_past"])  # the caller's arrays stay as they were
+    with pytest.raises(ConfigError, match=r"train.rollout must be in \[0, 1\], got 1.5"):
+        check_train(TrainConfig(rollout=1.5))
 
 
 class StepWeights(L.Callback):

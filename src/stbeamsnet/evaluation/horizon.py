@@ -55,6 +55,13 @@ def recursive_forecast(forecaster: Forecaster, imu: np.ndarray, dvl_past: np.nda
     A sample at step j > 0 must follow the sample at step j-1 of its outage; its own dvl_past (measured
     vectors the outage removed) is never read. The forecaster gets each step's rows as a batch.
     """
+    return recursion(forecaster, imu, dvl_past, step)[0]
+
+
+def recursion(
+    forecaster: Forecaster, imu: np.ndarray, dvl_past: np.ndarray, step: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return recursive_forecast's forecasts (N, 3) and the past vectors (N, n, 3) each one was made from."""
     history = np.array(dvl_past, dtype=np.float64)  # a copy: the recursion overwrites it
     out = np.zeros((len(step), 3))
     for j in range(int(step.max()) + 1 if len(step) else 0):
@@ -62,7 +69,7 @@ def recursive_forecast(forecaster: Forecaster, imu: np.ndarray, dvl_past: np.nda
         if j > 0:
             history[rows] = np.concatenate([history[rows - 1, 1:], out[rows - 1, None]], axis=1)
         out[rows] = forecaster({"imu": imu[rows], "dvl_past": history[rows], "row": rows})
-    return out
+    return out, history
 
 
 def oracle(samples: dict[str, np.ndarray], step: np.ndarray) -> Forecaster:

@@ -25,6 +25,7 @@ from torch.utils.data import DataLoader, Sampler, TensorDataset
 from stbeamsnet.data.beams import NoiseConfig, redraw_past
 from stbeamsnet.data.samples import concat, mirrored
 from stbeamsnet.errors import ConfigError
+from stbeamsnet.evaluation.horizon import outage_steps, recursion
 from stbeamsnet.io import digest
 from stbeamsnet.model.network import ModelConfig, STBeamsNet, input_channels, n_input_channels, raw_channels
 
@@ -69,6 +70,8 @@ class TrainConfig:
     mirror: bool = False  # also train on every fit sample reflected across the vehicle's x-z plane
     val_draws: int = 3  # validation under this many noise draws (the dataset's, then fixed fresh ones)
     ema_decay: float = 0.98  # > 0: validate, keep and forecast with the exponential moving average of the weights
+    rollout: float = 0.0  # share of the fit samples whose past vectors are the model's own recursive forecasts
+    rollout_s: int = 30  # length of the outages those rollouts cut [DVL epochs]
 
 
 def check_train(cfg: TrainConfig) -> None:
@@ -85,11 +88,13 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"train.seed must be one of the seeds ({list(cfg.seeds)}), got {cfg.seed}")
     if cfg.export not in EXPORTS:
         raise ConfigError(f"train.export must be one of {', '.join(EXPORTS)}, got {cfg.export!r}")
-    for key in ("batch_size", "max_epochs", "patience", "threads", "imu_intervals", "val_draws"):
+    for key in ("batch_size", "max_epochs", "patience", "threads", "imu_intervals", "val_draws", "rollout_s"):
         if getattr(cfg, key) < 1:
             raise ConfigError(f"train.{key} must be >= 1, got {getattr(cfg, key)}")
     if not 0 <= cfg.ema_decay < 1:
         raise ConfigError(f"train.ema_decay must be in [0, 1), got {cfg.ema_decay}")
+    if not 0 <= cfg.rollout <= 1:
+        raise ConfigError(f"train.rollout must be in [0, 1], got {cfg.rollout}")
     if cfg.lr <= 0 or cfg.weight_decay < 0:
         raise ConfigError(f"train.lr must be > 0 and train.weight_decay >= 0, got {cfg.lr} and {cfg.weight_decay}")
 
@@ -215,12 +220,40 @@ class EpochShuffle(Sampler):
         return self.n
 
 
+def rolled_out(
+    module: ForecastModule, samples: dict[str, np.ndarray], past: np.ndarray, cfg: TrainConfig, rng: np.random.Generator
+) -> np.ndarray:
+    """Return `past` with a share cfg.rollout of its rows replaced by the past vectors of a recursive forecast.
+
+    Outages of cfg.rollout_s epochs tile each run of consecutive fit epochs from a random phase. A sample j > 0
+    steps into one gets the measured vectors from before the outage followed by the module's own forecasts of
+    the steps before it, as the horizon evaluation feeds it; the targets stay the measured truth.
+    """
+    position = outage_steps(samples["mission"], samples["epoch"])
+    step = np.minimum((position + int(rng.integers(cfg.rollout_s))) % cfg.rollout_s, position)
+    chosen = (rng.random(len(step)) < cfg.rollout) & (step > 0)
+
+    def own(batch):  # on the device the module trains on
+        imu, past = (torch.from_numpy(np.asarray(batch[k], np.float32)).to(module.device) for k in ("imu", "dvl_past"))
+        return module(imu, past).double().cpu().numpy()
+
+    training = module.training
+    module.eval()
+    with torch.no_grad():
+        history = recursion(own, samples["imu"], past, step)[1]
+    module.train(training)
+    return np.where(chosen[:, None, None], history, past).astype(np.float32)
+
+
 class WindowsDataModule(L.LightningDataModule):
     """Shuffled batches of the fit samples, ordered batches of the validation samples.
 
     With `noise`, the fit samples' past vectors are drawn afresh from their clean versions before every
     epoch, from (seed, epoch) alone: the noise model is known, and one fixed draw lets the network learn
-    that draw instead of the noise.
+    that draw instead of the noise. With `rollout` (a TrainConfig whose rollout > 0), from the second epoch
+    on a share of them are then the model's own recursive forecasts (`rolled_out`): in a long outage
+    the network is fed its forecasts, smoother than measurements and wrong in their own way, and trained on
+    measured ones alone it integrates the IMU's error on them.
     """
 
     def __init__(
@@ -230,9 +263,11 @@ class WindowsDataModule(L.LightningDataModule):
         batch_size: int,
         seed: int,
         noise: NoiseConfig | None = None,
+        rollout: TrainConfig | None = None,
     ):
         super().__init__()
         self.train, self.val, self.batch_size, self.seed, self.noise = train, val, batch_size, seed, noise
+        self.rollout = rollout
         self.fit_data = None
 
     def train_dataloader(self):
@@ -244,19 +279,26 @@ class WindowsDataModule(L.LightningDataModule):
     def val_dataloader(self):
         return DataLoader(_tensors(self.val), batch_size=1024)
 
-    def redraw(self, epoch: int) -> None:
-        """Replace the fit samples' past vectors by the draw of `epoch` (in place: the loader holds the tensor)."""
-        if self.noise is None or self.fit_data is None:
+    def redraw(self, epoch: int, module: ForecastModule | None = None) -> None:
+        """Set the fit samples' past vectors to those of `epoch` (in place: the loader holds the tensor): the
+        epoch's noise draw, then from epoch 1 on the rollouts of `module`."""
+        rolls = self.rollout is not None and module is not None and epoch > 0
+        if self.fit_data is None or (self.noise is None and not rolls):
             return
-        rng = np.random.default_rng([self.seed, epoch, 1])
-        self.fit_data.tensors[1].copy_(torch.from_numpy(redraw_past(self.train["dvl_past_clean"], self.noise, rng)))
+        past = self.train["dvl_past"]
+        if self.noise is not None:
+            rng = np.random.default_rng([self.seed, epoch, 1])
+            past = redraw_past(self.train["dvl_past_clean"], self.noise, rng)
+        if rolls:
+            past = rolled_out(module, self.train, past, self.rollout, np.random.default_rng([self.seed, epoch, 3]))
+        self.fit_data.tensors[1].copy_(torch.from_numpy(np.asarray(past, dtype=np.float32)))
 
 
 class FreshNoise(L.Callback):
-    """Draws the fit samples' DVL noise anew at the start of every epoch (WindowsDataModule.redraw)."""
+    """Sets the fit samples' past vectors of every epoch at its start (WindowsDataModule.redraw)."""
 
     def on_train_epoch_start(self, trainer, pl_module):
-        trainer.datamodule.redraw(trainer.current_epoch)
+        trainer.datamodule.redraw(trainer.current_epoch, pl_module)
 
 
 def fit(
@@ -277,7 +319,8 @@ def fit(
 
     With `ckpt_dir`, `last.ckpt` there is rewritten every epoch and `best.ckpt` holds the best
     validation loss; with `cfg.resume` an existing `last.ckpt` is continued rather than restarted.
-    With `cfg.fresh_noise`, `noise` (the unit under test) redraws the fit samples' past vectors every epoch.
+    With `cfg.fresh_noise`, `noise` (the unit under test) redraws the fit samples' past vectors every epoch;
+    with `cfg.rollout`, a share of them are the model's own recursive forecasts from the second epoch on.
     """
     torch.set_num_threads(cfg.threads)
     L.seed_everything(seed, workers=True, verbose=False)
@@ -308,7 +351,8 @@ def fit(
     )
     stop = L.pytorch.callbacks.EarlyStopping(monitor="val_loss", patience=cfg.patience, mode="min")
     redraws = noise if cfg.fresh_noise else None
-    all_callbacks = [stop, *([FreshNoise()] if redraws is not None else []), *callbacks]
+    rollout = cfg if cfg.rollout > 0 else None
+    all_callbacks = [stop, *([FreshNoise()] if redraws is not None or rollout is not None else []), *callbacks]
     if cfg.ema_decay > 0:  # the average of the last steps' weights: less of one seed's luck in the kept model
         all_callbacks.append(L.pytorch.callbacks.EMAWeightAveraging(decay=cfg.ema_decay))
     resume_from = None
@@ -340,7 +384,7 @@ def fit(
         num_sanity_val_steps=0,
         log_every_n_steps=1,
     )
-    trainer.fit(module, WindowsDataModule(train, val, cfg.batch_size, seed, redraws), ckpt_path=resume_from)
+    trainer.fit(module, WindowsDataModule(train, val, cfg.batch_size, seed, redraws, rollout), ckpt_path=resume_from)
     if ckpt_dir is not None and (ckpt_dir / "best.ckpt").exists():
         module = load_module(ckpt_dir / "best.ckpt")
     return module.cpu().eval()

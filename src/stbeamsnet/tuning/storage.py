@@ -171,6 +171,8 @@ def study_name(tune: TuneConfig, objective: Objective) -> str:
             t.mirror,
             t.val_draws,
             t.ema_decay,
+            t.rollout,
+            t.rollout_s,
         ],
         "seed": objective.seed,
         "data": [digest(objective.train), digest(objective.val)],
