@@ -109,6 +109,9 @@ stages:
       - train.schedule
       - train.mirror
       - train.val_draws
+      - train.ema_decay
+      - train.rollout
+      - train.rollout_s
       - train.seeds.0         # the first seed exports the onboard model (train.export); a seed added reruns no entry
       - train.export
       - seed                  # the test noise draws
@@ -236,6 +239,9 @@ stages:
       - train.schedule
       - train.mirror
       - train.val_draws
+      - train.ema_decay
+      - train.rollout
+      - train.rollout_s
       - train.threads
       - dataset.train_on
       - dataset.noise

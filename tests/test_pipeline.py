@@ -1,5 +1,6 @@
 """The real pipeline: `dvc repro` on profile=tiny in a fresh git + DVC copy of the project."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -15,6 +16,7 @@ import pytest
 import yaml
 
 from stbeamsnet.evaluation.baselines import BASELINES
+from stbeamsnet.model.training import TrainConfig
 
 pytestmark = pytest.mark.slow  # each test runs `dvc repro` in a fresh project
 
@@ -134,6 +136,36 @@ def test_an_added_seed_adds_its_own_entries_and_leaves_the_trained_ones_alone(ti
     stale = {line[:-1] for line in status.splitlines() if line.startswith("train") and line.endswith(":")}
     assert stale == {f"{stage}@{f}-7" for f in folds for stage in ("train", "train_paper")}
     assert "evaluate:" in status  # the ensemble and the verdict take the new seed in
+
+
+# TrainConfig keys that a stage's command line sets, or that leave the trained weights as they are
+NOT_PARAMS = {"fold", "seed", "setup", "seeds", "resume"}
+
+
+@pytest.mark.parametrize("stage", ["train", "tune"])
+def test_every_training_setting_is_a_param_of_the_stages_that_train(stage):
+    """A train.* key missing from a stage's params would leave its outputs standing when the key changes."""
+    listed = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"][stage]["params"]
+    keys = {f.name for f in dataclasses.fields(TrainConfig)} - NOT_PARAMS - ({"export"} if stage == "tune" else set())
+    missing = sorted(k for k in keys if f"train.{k}" not in listed and "train" not in listed)
+    assert missing == []
+
+
+def test_a_rollout_change_makes_every_training_entry_stale(tiny):
+    project, _ = tiny
+    text = (project / "params.yaml").read_text()
+    params = yaml.safe_load(text)
+    params["train"]["rollout"] = 0.5 if params["train"]["rollout"] != 0.5 else 0.25
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    try:
+        status = dvc(project, "status")
+    finally:
+        (project / "params.yaml").write_text(text)
+    stages = [line[:-1] for line in status.splitlines() if line.endswith(":") and not line[0].isspace()]
+    stale = {name.split("@")[0] for name in stages}
+    entries = [name for name in stages if name.startswith("train@")]
+    assert {"train", "tune"} <= stale and "train_paper" not in stale
+    assert len(entries) == len(params["split"]["test_missions"]) * len(params["train"]["seeds"])
 
 
 def test_noise_change_reruns_dataset_and_split_only(tiny):
