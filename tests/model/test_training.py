@@ -8,17 +8,16 @@ import torch
 from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.split import fit_stats
 from stbeamsnet.errors import ConfigError
+from stbeamsnet.model.batches import WindowsDataModule, rolled_out
 from stbeamsnet.model.network import ModelConfig, input_channels, integrals, rotation_terms
 from stbeamsnet.model.training import (
     TrainConfig,
-    WindowsDataModule,
     channel_stats,
     check_train,
     exports,
     fit,
     forecast,
     load_module,
-    rolled_out,
 )
 from tables import mission_samples
 
@@ -98,7 +97,7 @@ def test_resumed_run_equals_an_unbroken_one(tmp_path, schedule, noise, rollout):
 def test_rollouts_feed_a_share_of_the_fit_samples_the_models_own_recursive_forecasts():
     module = fit(TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=1, batch_size=16), seed=3, progress=False)
     past = TRAIN["dvl_past"].astype(np.float32)
-    out = rolled_out(module, TRAIN, past, TrainConfig(rollout=0.5, rollout_s=5), np.random.default_rng(0))
+    out = rolled_out(module, TRAIN, past, 0.5, 5, np.random.default_rng(0))
     changed = np.any(out != past, axis=(1, 2))
     # Half of the 4 in 5 samples that are a step or more into an outage.
     assert 0.3 < changed.mean() < 0.5

@@ -20,13 +20,12 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Sampler, TensorDataset
 
 from stbeamsnet.data.beams import NoiseConfig, redraw_past
 from stbeamsnet.data.samples import concat, mirrored
 from stbeamsnet.errors import ConfigError
-from stbeamsnet.evaluation.horizon import outage_steps, recursion
 from stbeamsnet.io import digest
+from stbeamsnet.model.batches import FreshNoise, WindowsDataModule
 from stbeamsnet.model.network import ModelConfig, STBeamsNet, input_channels, n_input_channels, raw_channels
 
 # Lightning's advice that does not apply here: the fingerprint lives beside the checkpoints, and
@@ -70,7 +69,7 @@ class TrainConfig:
     mirror: bool = False  # also train on every fit sample reflected across the vehicle's x-z plane
     val_draws: int = 3  # validation under this many noise draws (the dataset's, then fixed fresh ones)
     ema_decay: float = 0.98  # > 0: validate, keep and forecast with the exponential moving average of the weights
-    rollout: float = 0.0  # share of the fit samples whose past vectors are the model's own recursive forecasts
+    rollout: float = 0.1  # share of the fit samples whose past vectors are the model's own recursive forecasts
     rollout_s: int = 30  # length of the outages those rollouts cut [DVL epochs]
 
 
@@ -198,109 +197,6 @@ class ForecastModule(L.LightningModule):
         return optimizer
 
 
-def _tensors(samples: dict[str, np.ndarray]) -> TensorDataset:
-    # Copies, never views: the fresh noise draws overwrite the past vectors in place, not the caller's arrays.
-    return TensorDataset(*(torch.tensor(samples[k], dtype=torch.float32) for k in ("imu", "dvl_past", "target")))
-
-
-class EpochShuffle(Sampler):
-    """A permutation drawn from (seed, epoch) alone, so a run resumed at epoch e shuffles as an unbroken one."""
-
-    def __init__(self, n: int, seed: int):
-        self.n, self.seed, self.epoch = n, seed, 0
-
-    def set_epoch(self, epoch: int) -> None:  # called by Lightning before every epoch
-        self.epoch = epoch
-
-    def __iter__(self):
-        generator = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
-        return iter(torch.randperm(self.n, generator=generator).tolist())
-
-    def __len__(self) -> int:
-        return self.n
-
-
-def rolled_out(
-    module: ForecastModule, samples: dict[str, np.ndarray], past: np.ndarray, cfg: TrainConfig, rng: np.random.Generator
-) -> np.ndarray:
-    """Return `past` with a share cfg.rollout of its rows replaced by the past vectors of a recursive forecast.
-
-    Outages of cfg.rollout_s epochs tile each run of consecutive fit epochs from a random phase. A sample j > 0
-    steps into one gets the measured vectors from before the outage followed by the module's own forecasts of
-    the steps before it, as the horizon evaluation feeds it; the targets stay the measured truth.
-    """
-    position = outage_steps(samples["mission"], samples["epoch"])
-    step = np.minimum((position + int(rng.integers(cfg.rollout_s))) % cfg.rollout_s, position)
-    chosen = (rng.random(len(step)) < cfg.rollout) & (step > 0)
-
-    def own(batch):  # on the device the module trains on
-        imu, past = (torch.from_numpy(np.asarray(batch[k], np.float32)).to(module.device) for k in ("imu", "dvl_past"))
-        return module(imu, past).double().cpu().numpy()
-
-    training = module.training
-    module.eval()
-    with torch.no_grad():
-        history = recursion(own, samples["imu"], past, step)[1]
-    module.train(training)
-    return np.where(chosen[:, None, None], history, past).astype(np.float32)
-
-
-class WindowsDataModule(L.LightningDataModule):
-    """Shuffled batches of the fit samples, ordered batches of the validation samples.
-
-    With `noise`, the fit samples' past vectors are drawn afresh from their clean versions before every
-    epoch, from (seed, epoch) alone: the noise model is known, and one fixed draw lets the network learn
-    that draw instead of the noise. With `rollout` (a TrainConfig whose rollout > 0), from the second epoch
-    on a share of them are then the model's own recursive forecasts (`rolled_out`): in a long outage
-    the network is fed its forecasts, smoother than measurements and wrong in their own way, and trained on
-    measured ones alone it integrates the IMU's error on them.
-    """
-
-    def __init__(
-        self,
-        train: dict[str, np.ndarray],
-        val: dict[str, np.ndarray],
-        batch_size: int,
-        seed: int,
-        noise: NoiseConfig | None = None,
-        rollout: TrainConfig | None = None,
-    ):
-        super().__init__()
-        self.train, self.val, self.batch_size, self.seed, self.noise = train, val, batch_size, seed, noise
-        self.rollout = rollout
-        self.fit_data = None
-
-    def train_dataloader(self):
-        self.fit_data = _tensors(self.train)
-        return DataLoader(
-            self.fit_data, batch_size=self.batch_size, sampler=EpochShuffle(len(self.fit_data), self.seed)
-        )
-
-    def val_dataloader(self):
-        return DataLoader(_tensors(self.val), batch_size=1024)
-
-    def redraw(self, epoch: int, module: ForecastModule | None = None) -> None:
-        """Set the fit samples' past vectors to those of `epoch` (in place: the loader holds the tensor): the
-        epoch's noise draw, then from epoch 1 on the rollouts of `module`."""
-        rolls = self.rollout is not None and module is not None and epoch > 0
-        if self.fit_data is None or (self.noise is None and not rolls):
-            return
-        past = self.train["dvl_past"]
-        if self.noise is not None:
-            rng = np.random.default_rng([self.seed, epoch, 1])
-            past = redraw_past(self.train["dvl_past_clean"], self.noise, rng)
-        if rolls:
-            past = rolled_out(module, self.train, past, self.rollout, np.random.default_rng([self.seed, epoch, 3]))
-        self.fit_data.tensors[1].copy_(torch.from_numpy(np.asarray(past, dtype=np.float32)))
-
-
-class FreshNoise(L.Callback):
-    """Sets the fit samples' past vectors of every epoch at its start (WindowsDataModule.redraw)."""
-
-    def on_train_epoch_start(self, trainer, pl_module):
-        trainer.datamodule.redraw(trainer.current_epoch, pl_module)
-
-
 def fit(
     train: dict[str, np.ndarray],
     val: dict[str, np.ndarray],
@@ -351,8 +247,7 @@ def fit(
     )
     stop = L.pytorch.callbacks.EarlyStopping(monitor="val_loss", patience=cfg.patience, mode="min")
     redraws = noise if cfg.fresh_noise else None
-    rollout = cfg if cfg.rollout > 0 else None
-    all_callbacks = [stop, *([FreshNoise()] if redraws is not None or rollout is not None else []), *callbacks]
+    all_callbacks = [stop, *([FreshNoise()] if redraws is not None or cfg.rollout > 0 else []), *callbacks]
     if cfg.ema_decay > 0:  # the average of the last steps' weights: less of one seed's luck in the kept model
         all_callbacks.append(L.pytorch.callbacks.EMAWeightAveraging(decay=cfg.ema_decay))
     resume_from = None
@@ -384,7 +279,8 @@ def fit(
         num_sanity_val_steps=0,
         log_every_n_steps=1,
     )
-    trainer.fit(module, WindowsDataModule(train, val, cfg.batch_size, seed, redraws, rollout), ckpt_path=resume_from)
+    data = WindowsDataModule(train, val, cfg.batch_size, seed, redraws, cfg.rollout, cfg.rollout_s)
+    trainer.fit(module, data, ckpt_path=resume_from)
     if ckpt_dir is not None and (ckpt_dir / "best.ckpt").exists():
         module = load_module(ckpt_dir / "best.ckpt")
     return module.cpu().eval()
