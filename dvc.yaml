@@ -112,6 +112,7 @@ stages:
       - train.ema_decay
       - train.rollout
       - train.rollout_s
+      - train.rollout_weight
       - train.seeds.0         # the first seed exports the onboard model (train.export); a seed added reruns no entry
       - train.export
       - seed                  # the test noise draws
@@ -242,6 +243,7 @@ stages:
       - train.ema_decay
       - train.rollout
       - train.rollout_s
+      - train.rollout_weight
       - train.threads
       - dataset.train_on
       - dataset.noise

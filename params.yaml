@@ -120,6 +120,7 @@ train:
   ema_decay: 0.98
   rollout: 0.1
   rollout_s: 30
+  rollout_weight: 0.5
 paper_setup:
   seeds:
   - 42

@@ -120,6 +120,7 @@ train:
   ema_decay: 0.98         # validate, keep and forecast the weights' moving average over the last ~50 steps (0: off)
   rollout: 0.1            # share of fit samples fed, from the 2nd epoch on, the model's own recursive forecasts as past vectors
   rollout_s: ${horizon.max_s}  # the length of those rollouts' outages [epochs]
+  rollout_weight: 0.5     # the loss weight of a rolled-out sample (a measured one's: 1): its target is several measured ones'
 
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
   seeds: [42]

@@ -89,16 +89,19 @@ def test_resumed_run_equals_an_unbroken_one(tmp_path, schedule, noise, rollout):
     resumed = fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "b", progress=False, noise=noise)
     assert torch.load(tmp_path / "b" / "last.ckpt", weights_only=True)["epoch"] == 3
     assert torch.equal(weights(unbroken), weights(resumed))
-    if rollout:  # and they change what is learnt
+    if rollout:  # and they change what is learnt, as does their weight in the loss
         plain = fit(TRAIN, VAL, STATS, TINY, replace(cfg, rollout=0.0), seed=3, progress=False, noise=noise)
         assert not torch.equal(weights(unbroken), weights(plain))
+        lighter = fit(TRAIN, VAL, STATS, TINY, replace(cfg, rollout_weight=0.3), seed=3, progress=False, noise=noise)
+        assert not torch.equal(weights(unbroken), weights(lighter))
 
 
 def test_rollouts_feed_a_share_of_the_fit_samples_the_models_own_recursive_forecasts():
     module = fit(TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=1, batch_size=16), seed=3, progress=False)
     past = TRAIN["dvl_past"].astype(np.float32)
-    out = rolled_out(module, TRAIN, past, 0.5, 5, np.random.default_rng(0))
+    out, rolled = rolled_out(module, TRAIN, past, 0.5, 5, np.random.default_rng(0))
     changed = np.any(out != past, axis=(1, 2))
+    assert np.array_equal(rolled == 1, changed) and set(np.unique(rolled)) == {0.0, 1.0}  # the loss weighs these
     # Half of the 4 in 5 samples that are a step or more into an outage.
     assert 0.3 < changed.mean() < 0.5
     first = np.r_[True, (TRAIN["mission"][1:] != TRAIN["mission"][:-1]) | (np.diff(TRAIN["epoch"]) != 1)]
@@ -119,6 +122,22 @@ def test_rollouts_feed_a_share_of_the_fit_samples_the_models_own_recursive_forec
     assert np.array_equal(TRAIN["dvl_past"], samples([1, 2])["dvl_past"])  # the caller's arrays stay as they were
     with pytest.raises(ConfigError, match=r"train.rollout must be in \[0, 1\], got 1.5"):
         check_train(TrainConfig(rollout=1.5))
+    with pytest.raises(ConfigError, match=r"train.rollout_weight must be > 0, got 0"):
+        check_train(TrainConfig(rollout_weight=0))
+
+
+def test_a_rolled_out_sample_weighs_rollout_weight_measured_ones_in_the_loss():
+    module = fit(TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=1, batch_size=16), seed=3, progress=False)
+    imu, past, target = (torch.tensor(TRAIN[k][:6], dtype=torch.float32) for k in ("imu", "dvl_past", "target"))
+    rolled = torch.tensor([1.0, 0, 0, 1, 0, 0])
+    module.hparams.rollout_weight = 2.0
+    weighed = module._loss((imu, past, target, rolled))
+    # Weight 2 on rows 0 and 3 is the plain mean over a batch that holds them twice.
+    twice = torch.tensor([0, 0, 1, 2, 3, 3, 4, 5])
+    plain = module._loss((imu[twice], past[twice], target[twice], torch.zeros(8)))
+    torch.testing.assert_close(weighed, plain)
+    module.hparams.rollout_weight = 1.0
+    assert not torch.isclose(module._loss((imu, past, target, rolled)), weighed)
 
 
 class StepWeights(L.Callback):

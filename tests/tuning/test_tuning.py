@@ -12,7 +12,7 @@ import subprocess
 import sys
 import time
 import warnings
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -257,6 +257,26 @@ def test_study_name_changes_with_what_decides_a_trial_only():
     other = make_samples()
     other["target"] = other["target"] + 0.01
     assert study_name(tune, make_objective(other)[0]) != name
+
+
+def test_every_training_setting_that_decides_a_trial_is_in_the_study_name():
+    objective, _ = make_objective(make_samples())
+    tune = TuneConfig(space=replace(SPACE, lr=None))
+    name = study_name(tune, objective)
+    # Which fold, seeds, exports and threads a process runs, whether it resumes, and the epochs (tune.max_epochs
+    # sets those) decide no trial.
+    free = {"fold", "seeds", "seed", "export", "setup", "threads", "resume", "max_epochs"}
+    other = {"target": "velocity", "optimizer": "adam", "schedule": "cosine"}
+    for f in fields(TrainConfig):
+        if f.name in free:
+            continue
+        v = getattr(objective.train_cfg, f.name)
+        if f.name in other:
+            changed = other[f.name]
+        else:
+            changed = (not v) if isinstance(v, bool) else v * 0.5 if isinstance(v, float) else v + 1
+        moved = replace(objective, train_cfg=replace(objective.train_cfg, **{f.name: changed}))
+        assert study_name(tune, moved) != name, f.name
 
 
 # --- trials --------------------------------------------------------------------------------------------

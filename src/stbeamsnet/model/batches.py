@@ -16,8 +16,10 @@ from stbeamsnet.evaluation.horizon import outage_steps, recursion
 
 
 def _tensors(samples: dict[str, np.ndarray]) -> TensorDataset:
+    """imu, dvl_past, target, and whether the past vectors are the model's own forecasts (none are yet)."""
     # Copies, never views: the fresh noise draws overwrite the past vectors in place, not the caller's arrays.
-    return TensorDataset(*(torch.tensor(samples[k], dtype=torch.float32) for k in ("imu", "dvl_past", "target")))
+    tensors = [torch.tensor(samples[k], dtype=torch.float32) for k in ("imu", "dvl_past", "target")]
+    return TensorDataset(*tensors, torch.zeros(len(tensors[0])))
 
 
 class EpochShuffle(Sampler):
@@ -44,8 +46,9 @@ def rolled_out(
     share: float,
     length: int,
     rng: np.random.Generator,
-) -> np.ndarray:
-    """Return `past` with a `share` of its rows replaced by the past vectors of the module's recursive forecast.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return `past` with a `share` of its rows replaced by the past vectors of the module's recursive forecast,
+    and which rows those are (1, else 0).
 
     Outages of `length` epochs tile each run of consecutive fit epochs from a random phase. A sample j > 0
     steps into one gets the measured vectors from before the outage followed by the module's own forecasts of
@@ -64,7 +67,7 @@ def rolled_out(
     with torch.no_grad():
         history = recursion(own, samples["imu"], past, step)[1]
     module.train(training)
-    return np.where(chosen[:, None, None], history, past).astype(np.float32)
+    return np.where(chosen[:, None, None], history, past).astype(np.float32), chosen.astype(np.float32)
 
 
 class WindowsDataModule(L.LightningDataModule):
@@ -108,14 +111,15 @@ class WindowsDataModule(L.LightningDataModule):
         rolls = self.rollout > 0 and module is not None and epoch > 0
         if self.fit_data is None or (self.noise is None and not rolls):
             return
-        past = self.train["dvl_past"]
+        past, rolled = self.train["dvl_past"], np.zeros(len(self.fit_data), np.float32)
         if self.noise is not None:
             rng = np.random.default_rng([self.seed, epoch, 1])
             past = redraw_past(self.train["dvl_past_clean"], self.noise, rng)
         if rolls:
             rng = np.random.default_rng([self.seed, epoch, 3])
-            past = rolled_out(module, self.train, past, self.rollout, self.rollout_s, rng)
+            past, rolled = rolled_out(module, self.train, past, self.rollout, self.rollout_s, rng)
         self.fit_data.tensors[1].copy_(torch.from_numpy(np.asarray(past, dtype=np.float32)))
+        self.fit_data.tensors[3].copy_(torch.from_numpy(rolled))
 
 
 class FreshNoise(L.Callback):

@@ -71,6 +71,7 @@ class TrainConfig:
     ema_decay: float = 0.98  # > 0: validate, keep and forecast with the exponential moving average of the weights
     rollout: float = 0.1  # share of the fit samples whose past vectors are the model's own recursive forecasts
     rollout_s: int = 30  # length of the outages those rollouts cut [DVL epochs]
+    rollout_weight: float = 0.5  # the loss weight of a rolled-out sample against a measured one's 1
 
 
 def check_train(cfg: TrainConfig) -> None:
@@ -94,6 +95,8 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"train.ema_decay must be in [0, 1), got {cfg.ema_decay}")
     if not 0 <= cfg.rollout <= 1:
         raise ConfigError(f"train.rollout must be in [0, 1], got {cfg.rollout}")
+    if cfg.rollout_weight <= 0:
+        raise ConfigError(f"train.rollout_weight must be > 0, got {cfg.rollout_weight}")
     if cfg.lr <= 0 or cfg.weight_decay < 0:
         raise ConfigError(f"train.lr must be > 0 and train.weight_decay >= 0, got {cfg.lr} and {cfg.weight_decay}")
 
@@ -144,6 +147,7 @@ class ForecastModule(L.LightningModule):
         optimizer: str = "adam",
         weight_decay: float = 0.0,
         schedule: str = "constant",
+        rollout_weight: float = 1.0,
     ):
         super().__init__()
         self.save_hyperparameters()
@@ -171,8 +175,13 @@ class ForecastModule(L.LightningModule):
         return self.v_mean + out * self.v_std
 
     def _loss(self, batch):
-        imu, dvl, target = batch
-        return torch.nn.functional.mse_loss(self.net(*self._inputs(imu, dvl)), self._scaled_target(target, dvl))
+        imu, dvl, target, rolled = batch
+        out, scaled = self.net(*self._inputs(imu, dvl)), self._scaled_target(target, dvl)
+        if self.hparams.rollout_weight == 1 or not bool(rolled.any()):
+            return torch.nn.functional.mse_loss(out, scaled)
+        # A rolled-out sample's target, the truth less the mean of drifted forecasts, is several measured ones'.
+        weight = torch.where(rolled > 0, self.hparams.rollout_weight, 1.0)[:, None]
+        return (weight * (out - scaled) ** 2).sum() / (3 * weight.sum())
 
     def training_step(self, batch, batch_idx):
         loss = self._loss(batch)
@@ -244,6 +253,7 @@ def fit(
         optimizer=cfg.optimizer,
         weight_decay=cfg.weight_decay,
         schedule=cfg.schedule,
+        rollout_weight=cfg.rollout_weight,
     )
     stop = L.pytorch.callbacks.EarlyStopping(monitor="val_loss", patience=cfg.patience, mode="min")
     redraws = noise if cfg.fresh_noise else None

@@ -173,6 +173,7 @@ def study_name(tune: TuneConfig, objective: Objective) -> str:
             t.ema_decay,
             t.rollout,
             t.rollout_s,
+            t.rollout_weight,
         ],
         "seed": objective.seed,
         "data": [digest(objective.train), digest(objective.val)],
