@@ -177,6 +177,8 @@ class ForecastModule(L.LightningModule):
     def _loss(self, batch):
         imu, dvl, target, rolled = batch
         out, scaled = self.net(*self._inputs(imu, dvl)), self._scaled_target(target, dvl)
+        # The plain mean wherever no weight applies: the paper setup, which inherits train.rollout_weight but has no
+        # rollouts, and every validation batch keep their numbers bit for bit.
         if self.hparams.rollout_weight == 1 or not bool(rolled.any()):
             return torch.nn.functional.mse_loss(out, scaled)
         # A rolled-out sample's target, the truth less the mean of drifted forecasts, is several measured ones'.
