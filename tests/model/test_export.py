@@ -28,7 +28,11 @@ def export(folder: Path, target: str = "residual") -> tuple[ForecastModule, Path
         imu_len=10,
         dvl_len=3,
         target=target,
+        imu_intervals=2,
     ).eval()
+    if target == "ridge":  # a regression that moves every output, so that the export must carry it
+        module.ridge_w.copy_(0.3 * torch.randn_like(module.ridge_w))
+        module.ridge_b.copy_(torch.randn(3))
     return module, export_torchscript(module, folder / "model.ts", {"fold": "Trajectory1"})
 
 
@@ -37,7 +41,7 @@ def exported(tmp_path_factory):
     return export(tmp_path_factory.mktemp("export"))
 
 
-@pytest.mark.parametrize("target", ["residual", "velocity"])
+@pytest.mark.parametrize("target", ["residual", "ridge", "velocity"])
 def test_exported_file_forecasts_as_the_module_from_raw_arrays(tmp_path, target):
     module, path = export(tmp_path, target)
     loaded, meta = load_exported(path)

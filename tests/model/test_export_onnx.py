@@ -102,3 +102,15 @@ def test_the_graph_itself_answers_nan_and_flag_4_where_it_cannot_raise(exported)
     dvl[1, 0, 0] = np.inf
     velocity, flag = OnnxForecast(path).session.run(None, {"imu": IMU[:3], "dvl": dvl})
     assert flag.tolist() == [0, 4, 0] and np.isnan(velocity[1]).all() and np.isfinite(velocity[[0, 2]]).all()
+
+
+def test_onnx_file_of_the_ridge_target_carries_its_regression(tmp_path):
+    torch.manual_seed(0)
+    model = asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False))
+    module = ForecastModule(model, STATS, imu_len=10, dvl_len=3, target="ridge", imu_intervals=2).eval()
+    plain = forecast(module, RAW, DVL)  # the regression still zero
+    module.ridge_w.copy_(0.3 * torch.randn_like(module.ridge_w))
+    module.ridge_b.copy_(torch.randn(3))
+    out = OnnxForecast(export_onnx(module, tmp_path / "model.onnx", {"fold": "Trajectory1"}))(RAW, DVL)
+    np.testing.assert_allclose(out, forecast(module, RAW, DVL), rtol=0, atol=1e-5)
+    assert np.abs(out - plain).max() > 1e-2

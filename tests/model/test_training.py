@@ -11,6 +11,7 @@ from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.batches import WindowsDataModule, rolled_out
 from stbeamsnet.model.network import ModelConfig, input_channels, integrals, rotation_terms
 from stbeamsnet.model.training import (
+    RIDGE_PENALTY,
     TrainConfig,
     channel_stats,
     check_train,
@@ -202,13 +203,46 @@ def test_checkpoints_of_another_configuration_are_not_resumed(tmp_path):
     assert torch.equal(weights(other), weights(fresh))
 
 
-def test_checkpoint_forecasts_from_raw_arrays(tmp_path):
-    cfg = TrainConfig(max_epochs=1, batch_size=16)
+@pytest.mark.parametrize("target", ["residual", "ridge"])
+def test_checkpoint_forecasts_from_raw_arrays(tmp_path, target):
+    cfg = TrainConfig(max_epochs=1, batch_size=16, target=target, imu_intervals=2)
     module = fit(TRAIN, VAL, STATS, TINY, cfg, seed=1, ckpt_dir=tmp_path, progress=False)
     loaded = load_module(tmp_path / "best.ckpt")
     np.testing.assert_array_equal(
         forecast(module, VAL["imu"], VAL["dvl_past"]), forecast(loaded, VAL["imu"], VAL["dvl_past"])
     )
+    if target == "ridge":  # the solved regression travels in the checkpoint
+        assert loaded.ridge_w.abs().sum() > 0 and torch.equal(loaded.ridge_w, module.ridge_w)
+
+
+def test_the_ridge_target_starts_from_the_ridge_regression_of_the_fit_samples():
+    # lr 0 and the network zeroed: what is left is the regression, solved here again in numpy from its definition.
+    cfg = TrainConfig(max_epochs=1, batch_size=16, lr=0.0, target="ridge", imu_intervals=2)
+    module = fit(TRAIN, VAL, STATS, TINY, cfg, seed=1, progress=False)
+    with torch.no_grad():
+        for p in module.net.parameters():
+            p.zero_()
+    r = TRAIN["target"].astype(np.float64) - TRAIN["dvl_past"].astype(np.float64).mean(axis=1)
+    r_mean, r_std = r.mean(axis=0), np.maximum(r.std(axis=0), 1e-6)
+
+    def features(samples):
+        x = (samples["imu"][:, :, :6].astype(np.float64) - STATS["imu_mean"][:6]) / STATS["imu_std"][:6]
+        v = (samples["dvl_past"].astype(np.float64) - STATS["v_mean"]) / STATS["v_std"]
+        means = x.reshape(len(x), 2, x.shape[1] // 2, 6).mean(axis=2).reshape(len(x), -1)
+        return np.hstack([means, v.reshape(len(v), -1), np.ones((len(v), 1))])
+
+    x, y = features(TRAIN), (r - r_mean) / r_std
+    w = np.linalg.solve(x.T @ x + np.diag([RIDGE_PENALTY] * (x.shape[1] - 1) + [0.0]), x.T @ y)
+    expected = VAL["dvl_past"].astype(np.float64).mean(axis=1) + r_mean + features(VAL) @ w * r_std
+    out = forecast(module, VAL["imu"], VAL["dvl_past"])
+    np.testing.assert_allclose(out, expected, atol=2e-5)
+    # and the regression is not the moving average alone: it does move the forecasts
+    assert np.abs(out - VAL["dvl_past"].mean(axis=1) - r_mean).max() > 1e-2
+
+
+def test_the_ridge_target_refuses_a_window_of_partial_intervals():
+    with pytest.raises(ConfigError, match="train.target=ridge needs whole DVL intervals: 40 IMU samples in 3"):
+        fit(TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=1, target="ridge", imu_intervals=3), seed=1, progress=False)
 
 
 def test_residual_target_starts_from_the_moving_average():

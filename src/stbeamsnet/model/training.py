@@ -5,6 +5,12 @@ checkpoint forecasts from raw IMU and DVL arrays. The network predicts the *resi
 with respect to the moving average of its n past vectors, normalised by that residual's spread on the
 fit missions (`target: residual`); the paper does not say what it regresses, and the residual keeps
 the loss on the scale of what is actually unknown (see README, "Choices the paper leaves open").
+`target: ridge` also takes off that residual a ridge regression on the network's own inputs (the interval means
+of every IMU channel and the past vectors), solved in closed form on the fit samples before the first step, so
+that in its few epochs the network learns what a linear model misses rather than first relearning the linear
+part. A linear model extrapolates without bound, though: on the one real mission whose motions the others do not
+cover it raised the error from 0.103 to 0.132 m/s (one seed), so it is an option, not the configured target
+(docs/verdict.md, "A linear part in closed form").
 """
 
 from __future__ import annotations
@@ -60,7 +66,7 @@ class TrainConfig:
     patience: int = 5  # epochs without a better validation loss before stopping
     threads: int = 2  # torch intra-op threads (CPU)
     resume: bool = True  # continue an interrupted fold from its last checkpoint
-    target: str = "residual"  # residual: v - MA(past) normalised; velocity: v normalised
+    target: str = "residual"  # residual: v - MA(past) normalised; ridge: that less a ridge regression; velocity: v
     fresh_noise: bool = True  # a fresh DVL noise draw on the fit samples' past vectors every epoch
     imu_intervals: int = 4  # DVL intervals of IMU the network sees, the newest ones (the paper: 1)
     optimizer: str = "adamw"  # adam | adamw
@@ -127,6 +133,21 @@ def channel_stats(imu: np.ndarray, dvl_past: np.ndarray, model: ModelConfig, sta
     }
 
 
+TARGETS = ("residual", "ridge", "velocity")
+# The ridge penalty on features of unit scale, against ~2,000 to 3,000 fit samples: enough to keep 9 + 4 C weights
+# off the fit draw's noise, too little to bias the large ones. Chosen on each fold's validation samples from 1 to
+# 1e5 instead, or with the regression clipped to its range on the fit samples, it did no better on the real logs
+# (docs/verdict.md).
+RIDGE_PENALTY = 10.0
+
+
+def ridge_features(imu: torch.Tensor, dvl: torch.Tensor, intervals: int) -> torch.Tensor:
+    """Return (B, intervals * C + 3 n) features of the normalised inputs: each IMU channel's mean over each DVL
+    interval of the window (the increments a DVL-rate filter integrates), then the past vectors."""
+    B, L, C = imu.shape
+    return torch.cat([imu.reshape(B, intervals, L // intervals, C).mean(dim=2).flatten(1), dvl.flatten(1)], dim=1)
+
+
 def residual_stats(target: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[float]]:
     """Return mean and std (3,) of target - mean(dvl_past) on the given samples."""
     r = target.astype(np.float64) - dvl_past.astype(np.float64).mean(axis=1)
@@ -148,35 +169,67 @@ class ForecastModule(L.LightningModule):
         weight_decay: float = 0.0,
         schedule: str = "constant",
         rollout_weight: float = 1.0,
+        imu_intervals: int = 1,
     ):
         super().__init__()
         self.save_hyperparameters()
-        if target not in ("residual", "velocity"):
-            raise ConfigError(f"train.target must be 'residual' or 'velocity', got {target!r}")
+        if target not in TARGETS:
+            raise ConfigError(f"train.target must be one of {', '.join(TARGETS)}, got {target!r}")
         # A checkpoint older than a key had none of what it adds.
         self.cfg = cfg = ModelConfig(**{"rotation": False, "levelled": False, **model})
         self.net = STBeamsNet(cfg, imu_len=imu_len, imu_channels=n_input_channels(cfg), dvl_len=dvl_len, dvl_channels=3)
         for name in ("imu_mean", "imu_std", "v_mean", "v_std", "r_mean", "r_std"):
             self.register_buffer(name, torch.tensor(stats[name], dtype=torch.float32))
+        if target == "ridge" and imu_len % imu_intervals:
+            raise ConfigError(f"train.target=ridge needs whole DVL intervals: {imu_len} IMU samples in {imu_intervals}")
+        if target == "ridge":  # solved by fit_ridge; zeros until then (and a checkpoint brings its own)
+            n = imu_intervals * n_input_channels(cfg) + 3 * dvl_len
+            self.register_buffer("ridge_w", torch.zeros(n, 3))
+            self.register_buffer("ridge_b", torch.zeros(3))
 
     def _inputs(self, imu, dvl):
         return (input_channels(imu, dvl, self.cfg) - self.imu_mean) / self.imu_std, (dvl - self.v_mean) / self.v_std
 
     def _scaled_target(self, target, dvl):
-        if self.hparams.target == "residual":
-            return (target - dvl.mean(dim=1) - self.r_mean) / self.r_std
-        return (target - self.v_mean) / self.v_std
+        if self.hparams.target == "velocity":
+            return (target - self.v_mean) / self.v_std
+        return (target - dvl.mean(dim=1) - self.r_mean) / self.r_std
+
+    def _scaled(self, imu, dvl):
+        """Return the forecast (B, 3) in the units of _scaled_target: the network's, plus the ridge regression's."""
+        x_imu, x_dvl = self._inputs(imu, dvl)
+        out = self.net(x_imu, x_dvl)
+        if self.hparams.target == "ridge":
+            out = out + ridge_features(x_imu, x_dvl, self.hparams.imu_intervals) @ self.ridge_w + self.ridge_b
+        return out
 
     def forward(self, imu, dvl):
         """Return the forecast velocity (B, 3) in m/s from raw IMU (B, L, 6) and DVL (B, n, 3)."""
-        out = self.net(*self._inputs(imu, dvl))
-        if self.hparams.target == "residual":
-            return dvl.mean(dim=1) + self.r_mean + out * self.r_std
-        return self.v_mean + out * self.v_std
+        out = self._scaled(imu, dvl)
+        if self.hparams.target == "velocity":
+            return self.v_mean + out * self.v_std
+        return dvl.mean(dim=1) + self.r_mean + out * self.r_std
+
+    @torch.no_grad()
+    def fit_ridge(self, imu: np.ndarray, dvl_past: np.ndarray, target: np.ndarray) -> None:
+        """Solve the ridge regression of the scaled target on ridge_features over the given (fit) samples, in
+        float64 normal equations; the intercept is not penalised."""
+        gram, cross = 0.0, 0.0
+        for i in range(0, len(imu), 512):
+            imu_t, dvl_t = (torch.from_numpy(np.ascontiguousarray(a[i : i + 512], np.float32)) for a in (imu, dvl_past))
+            x = ridge_features(*self._inputs(imu_t, dvl_t), self.hparams.imu_intervals).double()
+            x = torch.cat([x, torch.ones(len(x), 1, dtype=x.dtype)], dim=1)
+            y = self._scaled_target(torch.from_numpy(np.asarray(target[i : i + 512], np.float32)), dvl_t).double()
+            gram, cross = gram + x.T @ x, cross + x.T @ y
+        penalty = torch.full((gram.shape[0],), RIDGE_PENALTY, dtype=gram.dtype)
+        penalty[-1] = 0.0
+        solution = torch.linalg.solve(gram + torch.diag(penalty), cross)
+        self.ridge_w.copy_(solution[:-1].float())
+        self.ridge_b.copy_(solution[-1].float())
 
     def _loss(self, batch):
         imu, dvl, target, rolled = batch
-        out, scaled = self.net(*self._inputs(imu, dvl)), self._scaled_target(target, dvl)
+        out, scaled = self._scaled(imu, dvl), self._scaled_target(target, dvl)
         # The plain mean wherever no weight applies: the paper setup, which inherits train.rollout_weight but has no
         # rollouts, and every validation batch keep their numbers bit for bit.
         if self.hparams.rollout_weight == 1 or not bool(rolled.any()):
@@ -256,7 +309,10 @@ def fit(
         weight_decay=cfg.weight_decay,
         schedule=cfg.schedule,
         rollout_weight=cfg.rollout_weight,
+        imu_intervals=cfg.imu_intervals,
     )
+    if cfg.target == "ridge":
+        module.fit_ridge(train["imu"], train["dvl_past"], train["target"])
     stop = L.pytorch.callbacks.EarlyStopping(monitor="val_loss", patience=cfg.patience, mode="min")
     redraws = noise if cfg.fresh_noise else None
     all_callbacks = [stop, *([FreshNoise()] if redraws is not None or cfg.rollout > 0 else []), *callbacks]
