@@ -110,8 +110,8 @@ train:
   threads: 2
   resume: true            # continue an interrupted fold from its last checkpoint
   target: residual        # what the network regresses: residual (v - MA of the past), velocity, or ridge: the residual
-                          # less a ridge regression on the IMU channels' interval means and the past vectors (off:
-                          # it fails on the real mission unlike the others, docs/verdict.md "A linear part in closed form")
+                          # less a ridge regression on the IMU channels' interval means and the past vectors (off: worse
+                          # than MA on the real Trajectory9, docs/verdict.md "A linear part in closed form")
   fresh_noise: true       # a fresh DVL noise draw on the fit samples' past vectors every epoch
   imu_intervals: 4        # DVL intervals of IMU the network sees, the newest ones (the paper: 1): the whole DVL history
   optimizer: adamw        # adam | adamw

@@ -134,10 +134,10 @@ def channel_stats(imu: np.ndarray, dvl_past: np.ndarray, model: ModelConfig, sta
 
 
 TARGETS = ("residual", "ridge", "velocity")
-# The ridge penalty on features of unit scale, against ~2,000 to 3,000 fit samples: enough to keep 9 + 4 C weights
-# off the fit draw's noise, too little to bias the large ones. Chosen on each fold's validation samples from 1 to
-# 1e5 instead, or with the regression clipped to its range on the fit samples, it did no better on the real logs
-# (docs/verdict.md).
+# A mild ridge penalty on features of unit scale, against ~2,000 to 3,000 fit samples: near least squares, but the
+# normal equations stay solvable where features are collinear or outnumber the fit samples. Chosen on each fold's
+# validation samples from 1 to 1e5 instead, or with the regression clipped to its range on the fit samples, it did
+# no better on the real logs (docs/verdict.md).
 RIDGE_PENALTY = 10.0
 
 
