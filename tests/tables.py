@@ -6,7 +6,8 @@ import pandas as pd
 
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
 from stbeamsnet.data.ingest import window_columns
-from stbeamsnet.data.samples import concat
+from stbeamsnet.data.samples import concat, save
+from stbeamsnet.io import write_json
 
 STATS = {
     "imu_mean": [0.1, -0.2, -9.8, 0.0, 0.01, -0.01],
@@ -54,3 +55,10 @@ def mission_samples(
             for i, (m, s) in enumerate(zip(missions, seeds))
         ]
     )
+
+
+def save_dataset(samples: dict, folder) -> None:
+    """Write `samples` as the dataset stage does: samples.npz, and a summary.json with the IMU axes' signs that
+    mission_table's IMU has against its DVL (build_windows' default, all +1)."""
+    save(samples, folder / "samples.npz")
+    write_json(folder / "summary.json", {"levelling_axes": [1.0, 1.0, 1.0]})

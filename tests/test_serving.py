@@ -58,7 +58,7 @@ def entry(tmp_path_factory):
         seed=1,
         method="st_beamsnet",
         model=ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True),
-        train=TrainConfig(batch_size=16, max_epochs=2, patience=5, threads=1),
+        train=TrainConfig(target="residual", batch_size=16, max_epochs=2, patience=5, threads=1),
         noise=NoiseConfig(),
         draws=1,
         draw_seed=42,

@@ -7,9 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from stbeamsnet.data.samples import save
 from stbeamsnet.data.split import make_split
-from tables import mission_samples
+from tables import mission_samples, save_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSIONS = ["Trajectory1", "Trajectory2", "Trajectory3"]
@@ -29,7 +28,7 @@ def tiny_inputs(
     overrides that point every stage's paths there (the outs' only with `relative_outs` false), on
     profile=tiny and one torch thread."""
     (folder / "dataset").mkdir(parents=True)
-    save(mission_samples(MISSIONS, 48, offset_step=0.1), folder / "dataset" / "samples.npz")
+    save_dataset(mission_samples(MISSIONS, 48, offset_step=0.1), folder / "dataset")
     make_split(folder / "dataset", folder / "split", list(test_missions), 1, train_on="all")
     outs = ("models", "forecasts", "predictions", "fold_metrics", "horizon", "tuning", "figures")
     return [

@@ -51,3 +51,15 @@ def test_no_test_sample_reaches_training_validation_or_statistics(tmp_path):
     assert "Trajectory3" not in set(train["mission"]) | set(val["mission"])
     assert set(test["mission"]) == {"Trajectory3"} and test["is_outage"].all()
     assert set(val["mission"]) == {"Trajectory4"}
+
+
+def test_every_folds_stats_carry_the_dataset_stages_imu_axes(tmp_path):
+    samples = mission_samples(MISSIONS, 24)
+    (tmp_path / "dataset").mkdir()
+    save(samples, tmp_path / "dataset" / "samples.npz")
+    make_split(tmp_path / "dataset", tmp_path / "bare", MISSIONS, 1, train_on="all")
+    assert "axes" not in json.loads((tmp_path / "bare" / "stats" / "Trajectory1.json").read_text())
+    (tmp_path / "dataset" / "summary.json").write_text(json.dumps({"levelling_axes": [1.0, -1.0, 1.0]}))
+    make_split(tmp_path / "dataset", tmp_path / "split", MISSIONS, 1, train_on="all")
+    for name in MISSIONS:
+        assert json.loads((tmp_path / "split" / "stats" / f"{name}.json").read_text())["axes"] == [1.0, -1.0, 1.0]

@@ -37,7 +37,7 @@ def train_entries(samples: dict, folder, seeds=(1, 2), draws: int = 3) -> dict[i
     fold = make_folds(MISSIONS, ["M1"], 1)[0]
     train, _, _ = fold_samples(samples, fold, "all")
     stats = fit_stats(train["imu"], train["target"])
-    cfg = TrainConfig(batch_size=16, max_epochs=2, patience=5, threads=1, fresh_noise=True)
+    cfg = TrainConfig(target="residual", batch_size=16, max_epochs=2, patience=5, threads=1, fresh_noise=True)
     out = {}
     for seed in seeds:
         run = FoldRun(

@@ -16,7 +16,8 @@ from stbeamsnet.evaluation.evaluate import evaluate_horizon
 from stbeamsnet.evaluation.forecasts import horizon_table, method_forecasts
 from stbeamsnet.evaluation.horizon import horizon_metrics, long_outages, oracle, outage_steps, recursive_forecast
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import ForecastModule, forecast, residual_stats
+from stbeamsnet.model.reckoning import residual_stats
+from stbeamsnet.model.training import ForecastModule, forecast
 from stbeamsnet.names import ORACLE
 from tables import mission_table
 

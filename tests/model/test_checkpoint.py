@@ -9,7 +9,9 @@ from stbeamsnet.model.training import TrainConfig, fit
 from tables import mission_samples
 
 TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)
-CFG = TrainConfig(max_epochs=3, batch_size=16, patience=10, schedule="constant")  # a run cut short by max_epochs
+CFG = TrainConfig(
+    target="residual", max_epochs=3, batch_size=16, patience=10, schedule="constant"
+)  # a run cut short by max_epochs
 
 
 def samples(seeds):

@@ -114,3 +114,28 @@ def test_onnx_file_of_the_ridge_target_carries_its_regression(tmp_path):
     out = OnnxForecast(export_onnx(module, tmp_path / "model.onnx", {"fold": "Trajectory1"}))(RAW, DVL)
     np.testing.assert_allclose(out, forecast(module, RAW, DVL), rtol=0, atol=1e-5)
     assert np.abs(out - plain).max() > 1e-2
+
+
+def test_both_exports_of_the_propagated_target_carry_the_past_vectors(tmp_path):
+    torch.manual_seed(0)
+    model = asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True))
+    stats = {
+        **STATS,
+        "imu_mean": STATS["imu_mean"] + [0.0] * 3,
+        "imu_std": STATS["imu_std"] + [0.05] * 3,
+        "axes": [1.0, -1.0, 1.0],
+        "imu_period_s": 0.1,
+    }
+    module = ForecastModule(model, stats, imu_len=10, dvl_len=3, target="propagated", imu_intervals=5).eval()
+    expected = forecast(module, IMU, DVL)
+    onnx_out = OnnxForecast(export_onnx(module, tmp_path / "model.onnx", {"fold": "Trajectory1"}))(IMU, DVL)
+    np.testing.assert_allclose(onnx_out, expected, rtol=0, atol=1e-5)
+    scripted, _ = load_exported(export_torchscript(module, tmp_path / "model.ts", {"fold": "Trajectory1"}))
+    with torch.no_grad():
+        ts_out = scripted(torch.from_numpy(IMU), torch.from_numpy(DVL)).numpy()
+    np.testing.assert_allclose(ts_out, expected, rtol=0, atol=1e-6)
+    # The same weights taking the residual from the moving average forecast otherwise: the exports had to carry
+    # the past vectors to agree.
+    plain = ForecastModule(model, stats, imu_len=10, dvl_len=3, imu_intervals=5).eval()
+    plain.load_state_dict({k: v for k, v in module.state_dict().items() if k not in ("axes", "carry_w")})
+    assert np.abs(forecast(plain, IMU, DVL) - expected).max() > 1e-2

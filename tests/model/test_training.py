@@ -10,6 +10,7 @@ from stbeamsnet.data.split import fit_stats
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.batches import WindowsDataModule, rolled_out
 from stbeamsnet.model.network import ModelConfig, input_channels, integrals, rotation_terms
+from stbeamsnet.model.reckoning import carried, carry_weights
 from stbeamsnet.model.training import (
     RIDGE_PENALTY,
     TrainConfig,
@@ -23,6 +24,7 @@ from stbeamsnet.model.training import (
 from tables import mission_samples
 
 TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)
+LEVELLED = replace(TINY, levelled=True)  # what train.target=propagated carries the past vectors with
 
 
 def samples(seeds):
@@ -31,6 +33,7 @@ def samples(seeds):
 
 TRAIN, VAL = samples([1, 2]), samples([3])
 STATS = fit_stats(TRAIN["imu"], TRAIN["target"])
+AXES = [1.0, -1.0, 1.0]  # an IMU whose y axis is mirrored against the DVL's, as on the real logs
 
 
 def weights(module):
@@ -38,7 +41,7 @@ def weights(module):
 
 
 def test_same_seed_same_numbers_exactly(tmp_path):
-    cfg = TrainConfig(max_epochs=2, batch_size=16, patience=5)
+    cfg = TrainConfig(target="residual", max_epochs=2, batch_size=16, patience=5)
     a = fit(TRAIN, VAL, STATS, TINY, cfg, seed=7, progress=False)
     b = fit(TRAIN, VAL, STATS, TINY, cfg, seed=7, progress=False)
     c = fit(TRAIN, VAL, STATS, TINY, cfg, seed=8, progress=False)
@@ -71,7 +74,13 @@ class StopAfter(L.Callback):
 def test_resumed_run_equals_an_unbroken_one(tmp_path, schedule, noise, rollout):
     # The learning-rate schedule, the fresh noise draws and the rollouts resume where they stopped, not from the start.
     cfg = TrainConfig(
-        max_epochs=4, batch_size=16, patience=10, schedule=schedule, fresh_noise=noise is not None, rollout=rollout
+        target="residual",
+        max_epochs=4,
+        batch_size=16,
+        patience=10,
+        schedule=schedule,
+        fresh_noise=noise is not None,
+        rollout=rollout,
     )
     unbroken = fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path / "a", progress=False, noise=noise)
     fit(
@@ -98,7 +107,9 @@ def test_resumed_run_equals_an_unbroken_one(tmp_path, schedule, noise, rollout):
 
 
 def test_rollouts_feed_a_share_of_the_fit_samples_the_models_own_recursive_forecasts():
-    module = fit(TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=1, batch_size=16), seed=3, progress=False)
+    module = fit(
+        TRAIN, VAL, STATS, TINY, TrainConfig(target="residual", max_epochs=1, batch_size=16), seed=3, progress=False
+    )
     past = TRAIN["dvl_past"].astype(np.float32)
     out, rolled = rolled_out(module, TRAIN, past, 0.5, 5, np.random.default_rng(0))
     changed = np.any(out != past, axis=(1, 2))
@@ -128,7 +139,9 @@ def test_rollouts_feed_a_share_of_the_fit_samples_the_models_own_recursive_forec
 
 
 def test_a_rolled_out_sample_weighs_rollout_weight_measured_ones_in_the_loss():
-    module = fit(TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=1, batch_size=16), seed=3, progress=False)
+    module = fit(
+        TRAIN, VAL, STATS, TINY, TrainConfig(target="residual", max_epochs=1, batch_size=16), seed=3, progress=False
+    )
     imu, past, target = (torch.tensor(TRAIN[k][:6], dtype=torch.float32) for k in ("imu", "dvl_past", "target"))
     rolled = torch.tensor([1.0, 0, 0, 1, 0, 0])
     module.hparams.rollout_weight = 2.0
@@ -152,7 +165,7 @@ class StepWeights(L.Callback):
 
 
 def test_the_kept_weights_are_the_moving_average_of_every_steps_weights():
-    plain, record = TrainConfig(max_epochs=2, batch_size=16, ema_decay=0.0), StepWeights()
+    plain, record = TrainConfig(target="residual", max_epochs=2, batch_size=16, ema_decay=0.0), StepWeights()
     trained = fit(TRAIN, VAL, STATS, TINY, plain, seed=4, progress=False, callbacks=[record])
     averaged = fit(TRAIN, VAL, STATS, TINY, replace(plain, ema_decay=0.9), seed=4, progress=False)
     expected = record.steps[0]  # the first step's weights, then 0.9 of the average and 0.1 of each step's
@@ -185,34 +198,27 @@ def test_fresh_noise_redraws_the_fit_samples_past_every_epoch_and_nothing_else()
 
 
 def test_checkpoints_of_another_configuration_are_not_resumed(tmp_path):
-    cfg = TrainConfig(max_epochs=2, batch_size=16, patience=10)
+    cfg = TrainConfig(target="residual", max_epochs=2, batch_size=16, patience=10)
     fit(TRAIN, VAL, STATS, TINY, cfg, seed=3, ckpt_dir=tmp_path, progress=False)
-    other = fit(
-        TRAIN,
-        VAL,
-        STATS,
-        TINY,
-        TrainConfig(max_epochs=2, batch_size=16, patience=10, lr=3e-3),
-        seed=3,
-        ckpt_dir=tmp_path,
-        progress=False,
-    )
-    fresh = fit(
-        TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=2, batch_size=16, patience=10, lr=3e-3), seed=3, progress=False
-    )
+    changed = replace(cfg, lr=3e-3)
+    other = fit(TRAIN, VAL, STATS, TINY, changed, seed=3, ckpt_dir=tmp_path, progress=False)
+    fresh = fit(TRAIN, VAL, STATS, TINY, changed, seed=3, progress=False)
     assert torch.equal(weights(other), weights(fresh))
 
 
-@pytest.mark.parametrize("target", ["residual", "ridge"])
+@pytest.mark.parametrize("target", ["residual", "ridge", "propagated"])
 def test_checkpoint_forecasts_from_raw_arrays(tmp_path, target):
-    cfg = TrainConfig(max_epochs=1, batch_size=16, target=target, imu_intervals=2)
-    module = fit(TRAIN, VAL, STATS, TINY, cfg, seed=1, ckpt_dir=tmp_path, progress=False)
+    cfg = TrainConfig(max_epochs=1, batch_size=16, target=target, imu_intervals=4 if target == "propagated" else 2)
+    model, stats = (LEVELLED, {**STATS, "axes": AXES}) if target == "propagated" else (TINY, STATS)
+    module = fit(TRAIN, VAL, stats, model, cfg, seed=1, ckpt_dir=tmp_path, progress=False)
     loaded = load_module(tmp_path / "best.ckpt")
     np.testing.assert_array_equal(
         forecast(module, VAL["imu"], VAL["dvl_past"]), forecast(loaded, VAL["imu"], VAL["dvl_past"])
     )
     if target == "ridge":  # the solved regression travels in the checkpoint
         assert loaded.ridge_w.abs().sum() > 0 and torch.equal(loaded.ridge_w, module.ridge_w)
+    if target == "propagated":  # and so do the axes and the sample period that carry the past vectors
+        assert loaded.axes.tolist() == AXES and torch.equal(loaded.carry_w, module.carry_w)
 
 
 def test_the_ridge_target_starts_from_the_ridge_regression_of_the_fit_samples():
@@ -245,8 +251,95 @@ def test_the_ridge_target_refuses_a_window_of_partial_intervals():
         fit(TRAIN, VAL, STATS, TINY, TrainConfig(max_epochs=1, target="ridge", imu_intervals=3), seed=1, progress=False)
 
 
+def dead_reckoned(imu: np.ndarray, dvl: np.ndarray, axes, per: int, period_s: float) -> np.ndarray:
+    """The mean of the past vectors, each carried to t_k on its own samples, from the definition, in float64."""
+    imu, dvl = imu.astype(np.float64), dvl.astype(np.float64)
+    n, L = dvl.shape[1], imu.shape[1]
+    v = dvl.mean(axis=1)
+    out = np.zeros((len(dvl), 3))
+    for j in range(n):  # oldest first: the vector of epoch k - (n - j), over the newest n - j intervals
+        since = slice(L - (n - j) * per, L)
+        omega = imu[:, since, 3:6] * np.asarray(axes)
+        out += (dvl[:, j] + (imu[:, since, 6:9] - np.cross(omega, v[:, None, :])).sum(axis=1) * period_s) / n
+    return out
+
+
+def test_carry_weights_count_each_sample_for_every_past_vector_at_least_as_old():
+    # 4 intervals of 2 samples, 3 vectors: the oldest interval carries none, the newest all three
+    np.testing.assert_allclose(
+        carry_weights(8, 4, 3, 0.5).numpy(), np.array([0, 0, 1, 1, 2, 2, 3, 3]) * 0.5 / 3, rtol=1e-6
+    )
+
+
+def test_carried_vectors_are_each_past_vector_dead_reckoned_to_the_target_epoch():
+    rng = np.random.default_rng(0)
+    imu, dvl = rng.normal(size=(5, 12, 9)), rng.normal(size=(5, 3, 3))
+    out = carried(
+        torch.tensor(imu, dtype=torch.float32),
+        torch.tensor(dvl, dtype=torch.float32),
+        torch.tensor(AXES),
+        carry_weights(12, 4, 3, 0.1),
+    )
+    np.testing.assert_allclose(out.numpy(), dead_reckoned(imu, dvl, AXES, 3, 0.1), atol=1e-5)
+
+
+def test_carried_vectors_hold_a_steady_turn_and_follow_a_steady_acceleration():
+    # A steady turn: the body-frame velocity does not change, so a = omega x v. The gyro is written in the IMU's
+    # axes, whose y is mirrored: read without the signs, the transport term would be wrong on x and z.
+    omega, v = np.array([0.05, 0.1, -0.2]), np.array([1.5, 0.8, 0.05])
+    imu = np.zeros((1, 12, 9))
+    imu[:, :, 3:6], imu[:, :, 6:9] = omega * AXES, np.cross(omega, v)
+    dvl = np.tile(v, (1, 3, 1))
+    weights = carry_weights(12, 4, 3, 0.25)
+    turn = carried(
+        torch.tensor(imu, dtype=torch.float32), torch.tensor(dvl, dtype=torch.float32), torch.tensor(AXES), weights
+    )
+    np.testing.assert_allclose(turn.numpy()[0], v, atol=1e-6)
+    unsigned = carried(
+        torch.tensor(imu, dtype=torch.float32), torch.tensor(dvl, dtype=torch.float32), torch.ones(3), weights
+    )
+    assert np.abs(unsigned.numpy()[0] - v)[[0, 2]].min() > 0.01
+    # No turn, 0.2 m/s^2 along track, intervals of 0.75 s: the vectors of k-3, k-2, k-1 all reach v_k.
+    imu = np.zeros((1, 12, 9))
+    imu[:, :, 6] = 0.2
+    dvl = np.array([[[1.0, 0, 0], [1.15, 0, 0], [1.3, 0, 0]]])
+    out = carried(
+        torch.tensor(imu, dtype=torch.float32), torch.tensor(dvl, dtype=torch.float32), torch.tensor(AXES), weights
+    )
+    np.testing.assert_allclose(out.numpy()[0], [1.45, 0, 0], atol=1e-6)
+
+
+def test_the_propagated_target_starts_from_the_carried_vectors():
+    cfg = TrainConfig(max_epochs=1, batch_size=16, lr=0.0, target="propagated")
+    module = fit(TRAIN, VAL, {**STATS, "axes": AXES}, LEVELLED, cfg, seed=1, progress=False)
+    with torch.no_grad():
+        for p in module.net.parameters():
+            p.zero_()
+    per = TRAIN["imu"].shape[1] // cfg.imu_intervals
+    period_s = float(np.median(TRAIN["dt_s"])) / per
+    r_mean = (TRAIN["target"] - dead_reckoned(TRAIN["imu"], TRAIN["dvl_past"], AXES, per, period_s)).mean(axis=0)
+    out = forecast(module, VAL["imu"], VAL["dvl_past"])
+    expected = dead_reckoned(VAL["imu"], VAL["dvl_past"], AXES, per, period_s) + r_mean
+    np.testing.assert_allclose(out, expected, atol=2e-5)
+    assert np.abs(out - VAL["dvl_past"].mean(axis=1) - r_mean).max() > 1e-2  # not the moving average
+
+
+@pytest.mark.parametrize(
+    ("model", "stats", "intervals", "message"),
+    [
+        (TINY, {**STATS, "axes": AXES}, 4, "needs model.levelled"),
+        (LEVELLED, STATS, 4, r"needs the IMU axes' signs.*dvc repro split"),
+        (LEVELLED, {**STATS, "axes": AXES}, 2, "at least one per past vector: 40 IMU samples in train.imu_intervals=2"),
+    ],
+)
+def test_the_propagated_target_refuses_what_cannot_carry_the_past_vectors(model, stats, intervals, message):
+    cfg = TrainConfig(max_epochs=1, target="propagated", imu_intervals=intervals)
+    with pytest.raises(ConfigError, match=message):
+        fit(TRAIN, VAL, stats, model, cfg, seed=1, progress=False)
+
+
 def test_residual_target_starts_from_the_moving_average():
-    cfg = TrainConfig(max_epochs=1, batch_size=16, lr=0.0)
+    cfg = TrainConfig(target="residual", max_epochs=1, batch_size=16, lr=0.0)
     module = fit(TRAIN, VAL, STATS, TINY, cfg, seed=1, progress=False)
     with torch.no_grad():
         for p in module.net.parameters():
@@ -272,7 +365,7 @@ def test_a_checkpoint_that_would_run_code_is_refused_unrun(tmp_path):
         VAL,
         STATS,
         TINY,
-        TrainConfig(max_epochs=1, batch_size=16, threads=1),
+        TrainConfig(target="residual", max_epochs=1, batch_size=16, threads=1),
         seed=0,
         ckpt_dir=tmp_path / "ckpt",
         progress=False,
@@ -287,9 +380,8 @@ def test_a_checkpoint_that_would_run_code_is_refused_unrun(tmp_path):
 
 
 def test_training_uses_fused_adam_at_the_configured_rate():
-    cfg = TrainConfig(
-        max_epochs=1, batch_size=16, lr=3e-3, threads=1, optimizer="adam", weight_decay=0.0, schedule="constant"
-    )
+    cfg = TrainConfig(target="residual", max_epochs=1, batch_size=16, lr=3e-3, threads=1)
+    cfg = replace(cfg, optimizer="adam", weight_decay=0.0, schedule="constant")
     module = fit(TRAIN, VAL, STATS, TINY, cfg, seed=0, progress=False)
     (adam,) = module.trainer.optimizers
     assert type(adam) is torch.optim.Adam and adam.defaults["fused"] is True
@@ -297,16 +389,8 @@ def test_training_uses_fused_adam_at_the_configured_rate():
 
 
 def test_one_cycle_adamw_peaks_at_the_configured_rate_and_ends_near_zero():
-    cfg = TrainConfig(
-        max_epochs=3,
-        batch_size=16,
-        patience=10,
-        lr=3e-3,
-        threads=1,
-        optimizer="adamw",
-        weight_decay=0.02,
-        schedule="onecycle",
-    )
+    cfg = TrainConfig(target="residual", max_epochs=3, batch_size=16, patience=10, lr=3e-3, threads=1)
+    cfg = replace(cfg, optimizer="adamw", weight_decay=0.02, schedule="onecycle")
     module = fit(TRAIN, VAL, STATS, TINY, cfg, seed=0, progress=False)
     (adamw,) = module.trainer.optimizers
     assert isinstance(adamw, torch.optim.AdamW) and adamw.defaults["fused"] is True
@@ -318,7 +402,7 @@ def test_integral_channels_are_the_increments_to_the_target_epoch_and_normalised
     imu = torch.arange(12.0).reshape(1, 4, 3)  # 4 samples of 3 channels
     out = integrals(imu)
     np.testing.assert_array_equal(out[0, :, 0].numpy(), [3 + 6 + 9, 6 + 9, 9, 0])  # what comes after each
-    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
+    cfg = TrainConfig(target="residual", max_epochs=1, batch_size=16, threads=1)
     module = fit(
         TRAIN,
         VAL,
@@ -364,7 +448,7 @@ def test_added_channels_are_normalised_by_their_spread_over_every_fit_sample_chu
 
 
 def test_a_checkpoint_older_than_the_rotation_key_loads_without_rotation_channels(tmp_path):
-    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1, ema_decay=0.0)
+    cfg = TrainConfig(target="residual", max_epochs=1, batch_size=16, threads=1, ema_decay=0.0)
     model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=False, levelled=False)
     module = fit(TRAIN, VAL, STATS, model, cfg, seed=0, ckpt_dir=tmp_path, progress=False)
     checkpoint = torch.load(tmp_path / "best.ckpt", weights_only=True)
@@ -391,7 +475,7 @@ def test_the_levelled_acceleration_is_an_input_with_model_levelled_and_ignored_w
     np.testing.assert_array_equal(out[..., 9:].numpy(), integrals(imu).numpy())
     with pytest.raises(ValueError, match="needs 9: acc, gyro and the levelled acceleration"):
         input_channels(imu[..., :6], dvl, replace(plain, levelled=True))
-    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
+    cfg = TrainConfig(target="residual", max_epochs=1, batch_size=16, threads=1)
     model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=True, rotation=True, levelled=True)
     module = fit(TRAIN, VAL, STATS, model, cfg, seed=0, progress=False)
     assert module.imu_mean.shape == (36,) and module.net.imu_branch.embed.conv.in_channels == 36
@@ -400,7 +484,7 @@ def test_the_levelled_acceleration_is_an_input_with_model_levelled_and_ignored_w
 
 
 def test_rotation_channels_train_and_forecast():
-    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1)
+    cfg = TrainConfig(target="residual", max_epochs=1, batch_size=16, threads=1)
     model = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=True, levelled=False)
     module = fit(TRAIN, VAL, STATS, model, cfg, seed=0, progress=False)
     assert module.imu_mean.shape == (15,) and module.net.imu_branch.embed.conv.in_channels == 15
@@ -418,7 +502,7 @@ def test_validation_under_several_noise_draws_keeps_the_datasets_draw_first(monk
         return real(train, val, *args, **kwargs)
 
     monkeypatch.setattr(training, "WindowsDataModule", spy)
-    cfg = TrainConfig(max_epochs=1, batch_size=16, threads=1, val_draws=3)
+    cfg = TrainConfig(target="residual", max_epochs=1, batch_size=16, threads=1, val_draws=3)
     fit(TRAIN, VAL, STATS, TINY, cfg, seed=0, progress=False, noise=NoiseConfig())
     n = len(VAL["target"])
     assert len(seen["val"]["target"]) == 3 * n

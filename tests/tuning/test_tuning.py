@@ -26,7 +26,7 @@ from optuna.trial import TrialState
 from stbeamsnet import plots, tracking
 from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows
-from stbeamsnet.data.samples import concat, save
+from stbeamsnet.data.samples import concat
 from stbeamsnet.data.split import fit_stats, fold_samples, make_folds, make_split
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.evaluation.baselines import BASELINES
@@ -41,7 +41,7 @@ from stbeamsnet.tuning.settings import Objective, TuneConfig, check_settings, pi
 from stbeamsnet.tuning.space import SpaceConfig, alpha_bounds, check_space, suggest
 from stbeamsnet.tuning.storage import open_storage, open_study, study_name
 from stbeamsnet.tuning.trials import COUNTED, counted, run_trials
-from tables import mission_table
+from tables import mission_table, save_dataset
 
 ROOT = Path(__file__).resolve().parents[2]
 MISSIONS = ["Trajectory1", "Trajectory2", "Trajectory3"]
@@ -92,7 +92,7 @@ def make_objective(samples: dict, max_epochs: int = 2) -> tuple[Objective, dict]
     fold = make_folds(MISSIONS, ["Trajectory1"], 1)[0]
     train, val, test = fold_samples(samples, fold, "all")
     stats = fit_stats(train["imu"], train["target"])
-    cfg = TrainConfig(batch_size=16, max_epochs=max_epochs, patience=100, threads=1)
+    cfg = TrainConfig(target="residual", batch_size=16, max_epochs=max_epochs, patience=100, threads=1)
     return Objective(train, val, stats, BASE, cfg, seed=0), test
 
 
@@ -540,7 +540,7 @@ def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(study_dir):
     for name in ("imu", "dvl_past", "target"):
         samples[name][rows] = np.nan
     (study_dir / "dataset").mkdir()
-    save(samples, study_dir / "dataset" / "samples.npz")
+    save_dataset(samples, study_dir / "dataset")
     make_split(study_dir / "dataset", study_dir / "split", MISSIONS, 1, train_on="all")
     test = fold_samples(samples, make_folds(MISSIONS, ["Trajectory1"], 1)[0], "all")[2]
     # The train stage's metrics of the configured model (seed 42, tiny's first) over tiny's two noise draws.

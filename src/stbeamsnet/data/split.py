@@ -64,11 +64,16 @@ def make_split(dataset_dir: Path, out_dir: Path, test_missions: list[str], n_val
     samples = load(Path(dataset_dir) / "samples.npz")
     missions = list(dict.fromkeys(samples["mission"].tolist()))
     folds = make_folds(missions, test_missions, n_val)
+    # The IMU axes' signs against the DVL's (data/levelling.py), which carrying a DVL vector forward needs for the
+    # gyro (train.target=propagated): a property of the sensors' mounting, so the same for every fold.
+    summary = Path(dataset_dir) / "summary.json"
+    axes = read_json(summary).get("levelling_axes") if summary.exists() else None
     with atomic_dir(out_dir) as tmp:
         write_json(tmp / "folds.json", {f.name: f.as_dict() for f in folds})
         for fold in folds:
             fit = training_mask(samples, fold.fit, train_on)
-            write_json(tmp / "stats" / f"{fold.name}.json", fit_stats(samples["imu"][fit], samples["target"][fit]))
+            stats = fit_stats(samples["imu"][fit], samples["target"][fit])
+            write_json(tmp / "stats" / f"{fold.name}.json", {**stats, **({"axes": axes} if axes else {})})
     return folds
 
 

@@ -64,6 +64,7 @@ class Forecast(torch.nn.Module):
         self.hparams, self.cfg = module.hparams, module.cfg
 
     _inputs = ForecastModule._inputs
+    _reference = ForecastModule._reference
     _scaled = ForecastModule._scaled
     forward = ForecastModule.forward
 

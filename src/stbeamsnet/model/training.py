@@ -11,6 +11,10 @@ that in its few epochs the network learns what a linear model misses rather than
 part. A linear model extrapolates without bound, though: on the one real mission whose motions the others do not
 cover it raised the error from 0.103 to 0.132 m/s (one seed), so it is an option, not the configured target
 (docs/verdict.md, "A linear part in closed form").
+`target: propagated`, the configured one, takes the residual from the past vectors dead-reckoned to t_k instead of
+their mean, each carried by the levelled acceleration less the transport term omega x v (reckoning.py): the network
+learns what the physics misses, and where what it learned does not carry to a mission the physics still does
+(docs/verdict.md, "Dead reckoning from the past vectors").
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
 from stbeamsnet.model.batches import FreshNoise, WindowsDataModule
 from stbeamsnet.model.network import ModelConfig, STBeamsNet, input_channels, n_input_channels, raw_channels
+from stbeamsnet.model.reckoning import carried, carry_weights, reference_stats
 
 # Lightning's advice that does not apply here: the fingerprint lives beside the checkpoints, and
 # a few hundred samples make few batches.
@@ -66,7 +71,8 @@ class TrainConfig:
     patience: int = 5  # epochs without a better validation loss before stopping
     threads: int = 2  # torch intra-op threads (CPU)
     resume: bool = True  # continue an interrupted fold from its last checkpoint
-    target: str = "residual"  # residual: v - MA(past) normalised; ridge: that less a ridge regression; velocity: v
+    target: str = "propagated"  # propagated: v - the past vectors carried to t_k (reckoning.py), normalised;
+    # residual: v - MA(past); ridge: that less a ridge regression; velocity: v
     fresh_noise: bool = True  # a fresh DVL noise draw on the fit samples' past vectors every epoch
     imu_intervals: int = 4  # DVL intervals of IMU the network sees, the newest ones (the paper: 1)
     optimizer: str = "adamw"  # adam | adamw
@@ -133,7 +139,7 @@ def channel_stats(imu: np.ndarray, dvl_past: np.ndarray, model: ModelConfig, sta
     }
 
 
-TARGETS = ("residual", "ridge", "velocity")
+TARGETS = ("residual", "ridge", "propagated", "velocity")
 # A mild ridge penalty on features of unit scale, against ~2,000 to 3,000 fit samples: near least squares, but the
 # normal equations stay solvable where features are collinear or outnumber the fit samples. Chosen on each fold's
 # validation samples from 1 to 1e5 instead, or with the regression clipped to its range on the fit samples, it did
@@ -146,12 +152,6 @@ def ridge_features(imu: torch.Tensor, dvl: torch.Tensor, intervals: int) -> torc
     interval of the window (the increments a DVL-rate filter integrates), then the past vectors."""
     B, L, C = imu.shape
     return torch.cat([imu.reshape(B, intervals, L // intervals, C).mean(dim=2).flatten(1), dvl.flatten(1)], dim=1)
-
-
-def residual_stats(target: np.ndarray, dvl_past: np.ndarray) -> dict[str, list[float]]:
-    """Return mean and std (3,) of target - mean(dvl_past) on the given samples."""
-    r = target.astype(np.float64) - dvl_past.astype(np.float64).mean(axis=1)
-    return {"r_mean": r.mean(axis=0).tolist(), "r_std": np.maximum(r.std(axis=0), 1e-6).tolist()}
 
 
 class ForecastModule(L.LightningModule):
@@ -186,14 +186,23 @@ class ForecastModule(L.LightningModule):
             n = imu_intervals * n_input_channels(cfg) + 3 * dvl_len
             self.register_buffer("ridge_w", torch.zeros(n, 3))
             self.register_buffer("ridge_b", torch.zeros(3))
+        if target == "propagated":
+            self.register_buffer("axes", torch.tensor(stats["axes"], dtype=torch.float32))
+            self.register_buffer("carry_w", carry_weights(imu_len, imu_intervals, dvl_len, stats["imu_period_s"]))
 
     def _inputs(self, imu, dvl):
         return (input_channels(imu, dvl, self.cfg) - self.imu_mean) / self.imu_std, (dvl - self.v_mean) / self.v_std
 
-    def _scaled_target(self, target, dvl):
+    def _reference(self, imu, dvl):
+        """Return what the residual is taken from (B, 3): the past vectors carried to t_k, or their mean."""
+        if self.hparams.target == "propagated":
+            return carried(imu, dvl, self.axes, self.carry_w)
+        return dvl.mean(dim=1)
+
+    def _scaled_target(self, target, imu, dvl):
         if self.hparams.target == "velocity":
             return (target - self.v_mean) / self.v_std
-        return (target - dvl.mean(dim=1) - self.r_mean) / self.r_std
+        return (target - self._reference(imu, dvl) - self.r_mean) / self.r_std
 
     def _scaled(self, imu, dvl):
         """Return the forecast (B, 3) in the units of _scaled_target: the network's, plus the ridge regression's."""
@@ -208,7 +217,7 @@ class ForecastModule(L.LightningModule):
         out = self._scaled(imu, dvl)
         if self.hparams.target == "velocity":
             return self.v_mean + out * self.v_std
-        return dvl.mean(dim=1) + self.r_mean + out * self.r_std
+        return self._reference(imu, dvl) + self.r_mean + out * self.r_std
 
     @torch.no_grad()
     def fit_ridge(self, imu: np.ndarray, dvl_past: np.ndarray, target: np.ndarray) -> None:
@@ -219,7 +228,8 @@ class ForecastModule(L.LightningModule):
             imu_t, dvl_t = (torch.from_numpy(np.ascontiguousarray(a[i : i + 512], np.float32)) for a in (imu, dvl_past))
             x = ridge_features(*self._inputs(imu_t, dvl_t), self.hparams.imu_intervals).double()
             x = torch.cat([x, torch.ones(len(x), 1, dtype=x.dtype)], dim=1)
-            y = self._scaled_target(torch.from_numpy(np.asarray(target[i : i + 512], np.float32)), dvl_t).double()
+            y = self._scaled_target(torch.from_numpy(np.asarray(target[i : i + 512], np.float32)), imu_t, dvl_t)
+            y = y.double()
             gram, cross = gram + x.T @ x, cross + x.T @ y
         penalty = torch.full((gram.shape[0],), RIDGE_PENALTY, dtype=gram.dtype)
         penalty[-1] = 0.0
@@ -229,7 +239,7 @@ class ForecastModule(L.LightningModule):
 
     def _loss(self, batch):
         imu, dvl, target, rolled = batch
-        out, scaled = self._scaled(imu, dvl), self._scaled_target(target, dvl)
+        out, scaled = self._scaled(imu, dvl), self._scaled_target(target, imu, dvl)
         # The plain mean wherever no weight applies: the paper setup, which inherits train.rollout_weight but has no
         # rollouts, and every validation batch keep their numbers bit for bit.
         if self.hparams.rollout_weight == 1 or not bool(rolled.any()):
@@ -294,7 +304,7 @@ def fit(
                 for d in range(1, cfg.val_draws)
             ]
         )
-    stats = {**stats, **residual_stats(train["target"], train["dvl_past"])}
+    stats = reference_stats(train, stats, model, cfg.target, cfg.imu_intervals)
     # The raw channels the model takes keep the split's statistics; the added ones get their own spread on the fit
     # samples.
     stats = {**stats, **channel_stats(train["imu"], train["dvl_past"], model, stats)}
