@@ -80,9 +80,8 @@ def residual_stats(target: np.ndarray, reference: np.ndarray) -> dict[str, list[
 def reference_stats(train: dict[str, np.ndarray], stats: dict, model: ModelConfig, target: str, intervals: int) -> dict:
     """Return `stats` with the spread of the residual from the target's reference on the fit samples `train`: the
     carried vectors for propagated (and what carrying them needs), the mean of the past vectors otherwise."""
-    if (
-        target != "propagated"
-    ):  # the axes serve the carried vectors alone: the other targets' checkpoints stay as they were
+    # The axes serve the carried vectors alone: the other targets' checkpoints stay as they were.
+    if target != "propagated":
         stats = {k: v for k, v in stats.items() if k != "axes"}
         return {**stats, **residual_stats(train["target"], train["dvl_past"])}
     stats = {**stats, **carry_stats(train, stats, model, intervals)}
