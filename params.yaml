@@ -109,7 +109,7 @@ train:
   patience: 5
   threads: 2
   resume: true
-  target: propagated
+  target: blended
   fresh_noise: true
   imu_intervals: 4
   optimizer: adamw

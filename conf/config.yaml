@@ -109,9 +109,10 @@ train:
   patience: 5             # early stopping on the validation loss (= max_epochs: none; the best validation epoch is kept)
   threads: 2
   resume: true            # continue an interrupted fold from its last checkpoint
-  target: propagated      # what the network regresses: propagated (v - the past vectors dead-reckoned to t_k by the
+  target: blended         # what the network regresses: propagated (v - the past vectors dead-reckoned to t_k by the
                           # levelled acceleration and the transport term, docs/verdict.md "Dead reckoning from the past
-                          # vectors"), residual (v - MA of the past), velocity, or ridge: the residual less a ridge
+                          # vectors"), blended (the share of the way from MA of the past to them that fits the fit
+                          # samples best), residual (v - MA of the past), velocity, or ridge: the residual less a ridge
                           # regression on the IMU channels' interval means and the past vectors (worse than MA on the
                           # real Trajectory9, docs/verdict.md "A linear part in closed form")
   fresh_noise: true       # a fresh DVL noise draw on the fit samples' past vectors every epoch

@@ -116,7 +116,8 @@ def test_onnx_file_of_the_ridge_target_carries_its_regression(tmp_path):
     assert np.abs(out - plain).max() > 1e-2
 
 
-def test_both_exports_of_the_propagated_target_carry_the_past_vectors(tmp_path):
+@pytest.mark.parametrize("target", ["propagated", "blended"])
+def test_both_exports_of_the_dead_reckoned_targets_carry_the_past_vectors(tmp_path, target):
     torch.manual_seed(0)
     model = asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True))
     stats = {
@@ -125,8 +126,9 @@ def test_both_exports_of_the_propagated_target_carry_the_past_vectors(tmp_path):
         "imu_std": STATS["imu_std"] + [0.05] * 3,
         "axes": [1.0, -1.0, 1.0],
         "imu_period_s": 0.1,
+        "carry_share": 0.8,
     }
-    module = ForecastModule(model, stats, imu_len=10, dvl_len=3, target="propagated", imu_intervals=5).eval()
+    module = ForecastModule(model, stats, imu_len=10, dvl_len=3, target=target, imu_intervals=5).eval()
     expected = forecast(module, IMU, DVL)
     onnx_out = OnnxForecast(export_onnx(module, tmp_path / "model.onnx", {"fold": "Trajectory1"}))(IMU, DVL)
     np.testing.assert_allclose(onnx_out, expected, rtol=0, atol=1e-5)
@@ -137,5 +139,9 @@ def test_both_exports_of_the_propagated_target_carry_the_past_vectors(tmp_path):
     # The same weights taking the residual from the moving average forecast otherwise: the exports had to carry
     # the past vectors to agree.
     plain = ForecastModule(model, stats, imu_len=10, dvl_len=3, imu_intervals=5).eval()
-    plain.load_state_dict({k: v for k, v in module.state_dict().items() if k not in ("axes", "carry_w")})
+    plain.load_state_dict({k: v for k, v in module.state_dict().items() if k not in ("axes", "carry_w", "carry_share")})
     assert np.abs(forecast(plain, IMU, DVL) - expected).max() > 1e-2
+    if target == "blended":  # and the exports took the share of the way, not the whole way
+        whole = ForecastModule(model, stats, imu_len=10, dvl_len=3, target="propagated", imu_intervals=5).eval()
+        whole.load_state_dict({k: v for k, v in module.state_dict().items() if k != "carry_share"})
+        assert np.abs(forecast(whole, IMU, DVL) - onnx_out).max() > 1e-3

@@ -10,7 +10,7 @@ from stbeamsnet.data.split import fit_stats
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.batches import WindowsDataModule, rolled_out
 from stbeamsnet.model.network import ModelConfig, input_channels, integrals, rotation_terms
-from stbeamsnet.model.reckoning import carried, carry_weights
+from stbeamsnet.model.reckoning import carried, carry_share, carry_weights
 from stbeamsnet.model.training import (
     RIDGE_PENALTY,
     TrainConfig,
@@ -309,19 +309,44 @@ def test_carried_vectors_hold_a_steady_turn_and_follow_a_steady_acceleration():
     np.testing.assert_allclose(out.numpy()[0], [1.45, 0, 0], atol=1e-6)
 
 
-def test_the_propagated_target_starts_from_the_carried_vectors():
-    cfg = TrainConfig(max_epochs=1, batch_size=16, lr=0.0, target="propagated")
-    module = fit(TRAIN, VAL, {**STATS, "axes": AXES}, LEVELLED, cfg, seed=1, progress=False)
+def test_carry_share_finds_how_far_from_the_mean_the_target_lies():
+    rng = np.random.default_rng(3)
+    mean, carried_v = rng.normal(size=(400, 3)), rng.normal(size=(400, 3))
+    target = mean + 0.7 * (carried_v - mean) + rng.normal(scale=0.01, size=(400, 3))
+    assert carry_share(target, mean, carried_v) == pytest.approx(0.7, abs=0.005)
+    assert carry_share(carried_v, mean, carried_v) == pytest.approx(1.0)
+    assert carry_share(mean, mean, carried_v) == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize("target", ["propagated", "blended"])
+def test_the_dead_reckoned_targets_start_from_the_carried_vectors(target):
+    cfg = TrainConfig(max_epochs=1, batch_size=16, lr=0.0, target=target)
+    per = TRAIN["imu"].shape[1] // cfg.imu_intervals
+    period_s = float(np.median(TRAIN["dt_s"])) / per
+
+    def reference(samples, share):  # the numpy definition: share of the way from the mean to the carried vectors
+        mean = samples["dvl_past"].astype(np.float64).mean(axis=1)
+        return mean + share * (dead_reckoned(samples["imu"], samples["dvl_past"], AXES, per, period_s) - mean)
+
+    # Velocities that lie 0.6 of the way, give or take 1 cm/s: the blend must find it.
+    noise = np.random.default_rng(4).normal(scale=0.01, size=TRAIN["target"].shape)
+    train = {**TRAIN, "target": (reference(TRAIN, 0.6) + noise).astype(np.float32)}
+    module = fit(train, VAL, {**STATS, "axes": AXES}, LEVELLED, cfg, seed=1, progress=False)
     with torch.no_grad():
         for p in module.net.parameters():
             p.zero_()
-    per = TRAIN["imu"].shape[1] // cfg.imu_intervals
-    period_s = float(np.median(TRAIN["dt_s"])) / per
-    r_mean = (TRAIN["target"] - dead_reckoned(TRAIN["imu"], TRAIN["dvl_past"], AXES, per, period_s)).mean(axis=0)
+    share = 1.0
+    if target == "blended":  # least squares over the fit samples, from the definition
+        mean = train["dvl_past"].astype(np.float64).mean(axis=1)
+        step, wanted = reference(train, 1.0) - mean, train["target"] - mean
+        share = float((step * wanted).sum() / (step * step).sum())
+        assert float(module.carry_share) == pytest.approx(share, abs=1e-5) and 0.55 < share < 0.65
+    r_mean = (train["target"] - reference(train, share)).mean(axis=0)
     out = forecast(module, VAL["imu"], VAL["dvl_past"])
-    expected = dead_reckoned(VAL["imu"], VAL["dvl_past"], AXES, per, period_s) + r_mean
-    np.testing.assert_allclose(out, expected, atol=2e-5)
+    np.testing.assert_allclose(out, reference(VAL, share) + r_mean, atol=2e-5)
     assert np.abs(out - VAL["dvl_past"].mean(axis=1) - r_mean).max() > 1e-2  # not the moving average
+    if target == "blended":
+        assert np.abs(out - reference(VAL, 1.0) - r_mean).max() > 1e-3  # nor the carried vectors
 
 
 @pytest.mark.parametrize(

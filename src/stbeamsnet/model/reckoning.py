@@ -1,4 +1,5 @@
-"""Dead reckoning of the past DVL vectors to the target epoch: the reference of `train.target=propagated`.
+"""Dead reckoning of the past DVL vectors to the target epoch: the reference of `train.target=propagated`, and of
+`blended`, which goes the share of the way from the plain mean to the carried vectors that fits the fit samples best.
 
 In the body frame dv/dt = a - omega x v, with a the levelled acceleration (data/levelling.py, the dataset's IMU
 channels 6..8, in the DVL's axes) and omega the gyro (channels 3..5) in the DVL's axes. Each past vector, carried
@@ -15,6 +16,8 @@ import torch
 
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.network import ModelConfig
+
+CARRIED = ("propagated", "blended")  # the targets whose reference carries the past vectors
 
 
 def carry_weights(imu_len: int, intervals: int, n: int, period_s: float) -> torch.Tensor:
@@ -39,20 +42,26 @@ def carried(imu: torch.Tensor, dvl: torch.Tensor, axes: torch.Tensor, weights: t
     return v + ((imu[:, :, 6:9] - transport) * weights[:, None]).sum(dim=1)
 
 
+def blended(imu: torch.Tensor, dvl: torch.Tensor, axes: torch.Tensor, weights: torch.Tensor, share) -> torch.Tensor:
+    """Return (B, 3) the `share` of the way from the mean of the past vectors to `carried`."""
+    mean = dvl.mean(dim=1)
+    return mean + share * (carried(imu, dvl, axes, weights) - mean)
+
+
 def carry_stats(train: dict[str, np.ndarray], stats: dict, model: ModelConfig, intervals: int) -> dict:
     """Return what carrying the past vectors needs: the IMU axes' signs (the split's, from the dataset stage) and the
     sample period of the fit samples [s]; raise ConfigError where the configuration cannot carry them."""
     L, n = train["imu"].shape[1], train["dvl_past"].shape[1]
     if not model.levelled:
-        raise ConfigError("train.target=propagated needs model.levelled: the levelled acceleration carries the vectors")
+        raise ConfigError("a dead-reckoned train.target needs model.levelled: the levelled acceleration carries them")
     if intervals < n or L % intervals:
         raise ConfigError(
-            f"train.target=propagated needs the IMU of whole DVL intervals, at least one per past vector: "
+            f"a dead-reckoned train.target needs the IMU of whole DVL intervals, at least one per past vector: "
             f"{L} IMU samples in train.imu_intervals={intervals} for {n} vectors"
         )
     if "axes" not in stats:
         raise ConfigError(
-            "train.target=propagated needs the IMU axes' signs, which the split stage writes into each fold's "
+            "a dead-reckoned train.target needs the IMU axes' signs, which the split stage writes into each fold's "
             "stats from the dataset stage's summary.json: rerun them (dvc repro split)"
         )
     return {"axes": list(stats["axes"]), "imu_period_s": float(np.median(train["dt_s"])) * intervals / L}
@@ -77,12 +86,27 @@ def residual_stats(target: np.ndarray, reference: np.ndarray) -> dict[str, list[
     return {"r_mean": r.mean(axis=0).tolist(), "r_std": np.maximum(r.std(axis=0), 1e-6).tolist()}
 
 
+def carry_share(target: np.ndarray, mean: np.ndarray, carried: np.ndarray) -> float:
+    """Return the lambda that minimises |target - mean - lambda (carried - mean)|^2 over the given samples (N, 3).
+
+    Carrying adds the levelling filter's gravity error to every vector along with the motion, so the whole way
+    need not be the best one; the fit samples alone choose it, as they choose the normalisation."""
+    step, wanted = carried - mean, target - mean
+    return float((step * wanted).sum() / max(float((step * step).sum()), 1e-12))
+
+
 def reference_stats(train: dict[str, np.ndarray], stats: dict, model: ModelConfig, target: str, intervals: int) -> dict:
     """Return `stats` with the spread of the residual from the target's reference on the fit samples `train`: the
-    carried vectors for propagated (and what carrying them needs), the mean of the past vectors otherwise."""
+    carried vectors for propagated (and what carrying them needs), their blend with the mean for blended (and its
+    share), the mean of the past vectors otherwise."""
     # The axes serve the carried vectors alone: the other targets' checkpoints stay as they were.
-    if target != "propagated":
+    if target not in CARRIED:
         stats = {k: v for k, v in stats.items() if k != "axes"}
         return {**stats, **residual_stats(train["target"], train["dvl_past"])}
     stats = {**stats, **carry_stats(train, stats, model, intervals)}
-    return {**stats, **residual_stats(train["target"], carried_all(train["imu"], train["dvl_past"], stats, intervals))}
+    reference = carried_all(train["imu"], train["dvl_past"], stats, intervals)
+    if target == "blended":
+        mean = train["dvl_past"].astype(np.float64).mean(axis=1)
+        stats["carry_share"] = carry_share(train["target"].astype(np.float64), mean, reference)
+        reference = mean + stats["carry_share"] * (reference - mean)
+    return {**stats, **residual_stats(train["target"], reference)}

@@ -11,10 +11,11 @@ that in its few epochs the network learns what a linear model misses rather than
 part. A linear model extrapolates without bound, though: on the one real mission whose motions the others do not
 cover it raised the error from 0.103 to 0.132 m/s (one seed), so it is an option, not the configured target
 (docs/verdict.md, "A linear part in closed form").
-`target: propagated`, the configured one, takes the residual from the past vectors dead-reckoned to t_k instead of
-their mean, each carried by the levelled acceleration less the transport term omega x v (reckoning.py): the network
-learns what the physics misses, and where what it learned does not carry to a mission the physics still does
-(docs/verdict.md, "Dead reckoning from the past vectors").
+`target: propagated` takes the residual from the past vectors dead-reckoned to t_k instead of their mean, each
+carried by the levelled acceleration less the transport term omega x v (reckoning.py): the network learns what the
+physics misses, and where what it learned does not carry to a mission the physics still does (docs/verdict.md, "Dead
+reckoning from the past vectors"). `target: blended`, the configured one, takes it from the share of the way from
+their mean to the carried vectors that least squares on the fit samples chooses.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
 from stbeamsnet.model.batches import FreshNoise, WindowsDataModule
 from stbeamsnet.model.network import ModelConfig, STBeamsNet, input_channels, n_input_channels, raw_channels
-from stbeamsnet.model.reckoning import carried, carry_weights, reference_stats
+from stbeamsnet.model.reckoning import CARRIED, blended, carried, carry_weights, reference_stats
 
 # Lightning's advice that does not apply here: the fingerprint lives beside the checkpoints, and
 # a few hundred samples make few batches.
@@ -71,8 +72,9 @@ class TrainConfig:
     patience: int = 5  # epochs without a better validation loss before stopping
     threads: int = 2  # torch intra-op threads (CPU)
     resume: bool = True  # continue an interrupted fold from its last checkpoint
-    target: str = "propagated"  # propagated: v - the past vectors carried to t_k (reckoning.py), normalised;
-    # residual: v - MA(past); ridge: that less a ridge regression; velocity: v
+    target: str = "blended"  # propagated: v - the past vectors carried to t_k (reckoning.py), normalised;
+    # blended: the share of the way from MA(past) to them that fits the fit samples; residual: v - MA(past); ridge:
+    # that less a ridge regression; velocity: v
     fresh_noise: bool = True  # a fresh DVL noise draw on the fit samples' past vectors every epoch
     imu_intervals: int = 4  # DVL intervals of IMU the network sees, the newest ones (the paper: 1)
     optimizer: str = "adamw"  # adam | adamw
@@ -139,7 +141,7 @@ def channel_stats(imu: np.ndarray, dvl_past: np.ndarray, model: ModelConfig, sta
     }
 
 
-TARGETS = ("residual", "ridge", "propagated", "velocity")
+TARGETS = ("residual", "ridge", *CARRIED, "velocity")
 # A mild ridge penalty on features of unit scale, against ~2,000 to 3,000 fit samples: near least squares, but the
 # normal equations stay solvable where features are collinear or outnumber the fit samples. Chosen on each fold's
 # validation samples from 1 to 1e5 instead, or with the regression clipped to its range on the fit samples, it did
@@ -186,17 +188,22 @@ class ForecastModule(L.LightningModule):
             n = imu_intervals * n_input_channels(cfg) + 3 * dvl_len
             self.register_buffer("ridge_w", torch.zeros(n, 3))
             self.register_buffer("ridge_b", torch.zeros(3))
-        if target == "propagated":
+        if target in CARRIED:
             self.register_buffer("axes", torch.tensor(stats["axes"], dtype=torch.float32))
             self.register_buffer("carry_w", carry_weights(imu_len, imu_intervals, dvl_len, stats["imu_period_s"]))
+        if target == "blended":
+            self.register_buffer("carry_share", torch.tensor(stats["carry_share"], dtype=torch.float32))
 
     def _inputs(self, imu, dvl):
         return (input_channels(imu, dvl, self.cfg) - self.imu_mean) / self.imu_std, (dvl - self.v_mean) / self.v_std
 
     def _reference(self, imu, dvl):
-        """Return what the residual is taken from (B, 3): the past vectors carried to t_k, or their mean."""
+        """Return what the residual is taken from (B, 3): the past vectors carried to t_k, their mean, or (blended) the
+        carry_share of the way from the mean to the carried vectors."""
         if self.hparams.target == "propagated":
             return carried(imu, dvl, self.axes, self.carry_w)
+        if self.hparams.target == "blended":
+            return blended(imu, dvl, self.axes, self.carry_w, self.carry_share)
         return dvl.mean(dim=1)
 
     def _scaled_target(self, target, imu, dvl):
