@@ -6,6 +6,7 @@ import hydra
 
 from stbeamsnet.config import to_dataclass
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, make_dataset
+from stbeamsnet.data.levelling import label
 from stbeamsnet.errors import one_line_errors
 
 
@@ -24,10 +25,14 @@ def main(cfg) -> None:
         f"dataset: {summary['n_samples']} samples, {summary['n_outage']} outage epochs, "
         f"{len(summary['missions'])} missions"
     )
-    axes = " ".join(f"{s:+.0f}" for s in summary["levelling_axes"])
     ranked = sorted(summary["levelling_axes_error"].values())
-    how = f"squared error of the DVL change {ranked[0]:.1f}, the next pattern {ranked[1]:.1f}" if ranked else "given"
-    print(f"dataset: levelled acceleration with the IMU axes' signs {axes} ({how})")
+    how = (
+        f"the choice of every mission's others; squared error of the DVL change over all {ranked[0]:.1f}, "
+        f"the next pattern {ranked[1]:.1f}"
+        if ranked
+        else "given"
+    )
+    print(f"dataset: levelled acceleration with the IMU axes' signs {label(summary['levelling_axes'])} ({how})")
     print(
         "dataset: invalid DVL epochs / dropped windows / dropped outage epochs per mission: "
         + ", ".join(

@@ -107,6 +107,23 @@ def test_the_axes_are_found_from_how_the_measured_dvl_vectors_change(signs):
     assert choose_axes(logs, LevellingConfig(axes=(1, 1, -1)))[0] == (1.0, 1.0, -1.0)  # given, never searched
 
 
+def test_each_mission_takes_the_axes_its_fold_training_missions_choose():
+    # Three missions that agree take their signs. Two that do not: each one's fold trains on the other alone, so
+    # their choices differ and the dataset is refused, where a pooled choice would let one of them pick the signs
+    # it is then scored with.
+    mirrored = [turning_logs((1, -1, 1), seed=s) for s in range(3)]
+    assert choose_axes(mirrored, LevellingConfig(), ["A", "B", "C"])[0] == (1.0, -1.0, 1.0)
+    odd = [turning_logs((1, -1, 1), seed=0), turning_logs((1, 1, 1), seed=1)]
+    with pytest.raises(ConfigError) as err:
+        choose_axes(odd, LevellingConfig(), ["Trajectory1", "Trajectory2"])
+    message = str(err.value)
+    assert "dataset.levelling.axes" in message and "\n" not in message
+    assert "without Trajectory1: +1 +1 +1" in message and "without Trajectory2: +1 -1 +1" in message
+    # One mission is no fold: it chooses, and its pooled errors are what the summary prints.
+    alone, errors = choose_axes(odd[1:], LevellingConfig())
+    assert alone == (1.0, 1.0, 1.0) and min(errors, key=errors.get) == "+1 +1 +1"
+
+
 def test_a_bad_levelling_key_is_named():
     with pytest.raises(ConfigError, match="dataset.levelling.tau_s must be > 0"):
         check_levelling(LevellingConfig(tau_s=0.0))

@@ -158,7 +158,7 @@ def make_dataset(
         raise InputError(f"{ingested_dir}: no ingested missions (*.parquet); run the ingest stage")
     loaded = [(path, pd.read_parquet(path)) for path in tables]
     valids = [epoch_validity(table, path) for path, table in loaded]
-    # The IMU axes against the DVL's, from the measured vectors of every mission (the inputs, never a target).
+    # The IMU axes against the DVL's, from the measured vectors: each mission's from the other missions alone.
     logs = [
         (
             imu_window_array(table, window),
@@ -168,7 +168,7 @@ def make_dataset(
         )
         for (path, table), ok in zip(loaded, valids)
     ]
-    axes, axes_error = choose_axes(logs, dataset.levelling)
+    axes, axes_error = choose_axes(logs, dataset.levelling, [path.stem for path, _ in loaded])
     parts, missions = [], []
     for (path, table), valid in zip(loaded, valids):
         part = build_windows(table, path.stem, dataset, outage, mission_seed(seed, path.stem), window, valid, axes)

@@ -21,9 +21,10 @@ computed from a vector measured during its own outage, nor from a target.
 Axes: the filter needs the IMU and DVL axes to form one right-handed body frame. Some exports do not
 (the Snapir logs' IMU y axis is mirrored against the DVL's). `axes` multiplies the acc and gyro axes by
 signs before filtering; left empty, it takes, of the 8 sign patterns, the one whose acceleration best follows
-the change of the measured DVL vectors over all missions (the noisy past vectors the network sees,
-never the clean targets): a property of how the sensors are mounted, one per dataset (on the real logs each
-mission alone picks the same one, `benchmarks/velocity_change.py`). The channel is written in the DVL's axes.
+the change of the measured DVL vectors (the noisy vectors, never the clean targets): a property of how the
+sensors are mounted, one per dataset. Each mission is levelled with the pattern the other missions choose, its
+fold's training side, and those choices must agree (choose_axes); on the real logs each mission alone picks
+the same one (`benchmarks/velocity_change.py`). The channel is written in the DVL's axes.
 """
 
 from __future__ import annotations
@@ -115,15 +116,40 @@ def tracking_error(windows, a, signs, v_measured, valid, interval_s) -> float:
     return float(np.sum((dv[ok, :2] - change[ok, :2]) ** 2))
 
 
-def choose_axes(missions: list[tuple], cfg: LevellingConfig) -> tuple[tuple[float, ...], dict]:
-    """Return the sign pattern to use and each pattern's tracking error over `missions`, a list of
-    (windows, v_measured, valid, interval_s), one per mission."""
+def choose_axes(
+    missions: list[tuple], cfg: LevellingConfig, names: list[str] | None = None
+) -> tuple[tuple[float, ...], dict]:
+    """Return the sign pattern to use and each pattern's tracking error summed over `missions`, a list of
+    (windows, v_measured, valid, interval_s), one per mission, named by `names`.
+
+    A mission's fold trains on the other missions alone, so each mission gets the pattern the others choose, and
+    as the windows hold one pattern those choices must agree: a test mission's vectors, its outage epochs
+    included, never choose the pattern it is scored with. With one mission there is no fold, and it chooses."""
     if cfg.axes:
         return tuple(float(s) for s in cfg.axes), {}
-    errors = {}
-    for signs in PATTERNS:
-        errors[signs] = sum(
+    errors = {
+        signs: [
             tracking_error(w, levelled(w, aged_vectors(v, ok, cfg.dvl_age_s), dt, signs, cfg.tau_s), signs, v, ok, dt)
             for w, v, ok, dt in missions
+        ]
+        for signs in PATTERNS
+    }
+    names = names or [f"mission {i + 1}" for i in range(len(missions))]
+    if len(missions) == 1:
+        others = [min(PATTERNS, key=lambda p: errors[p][0])]
+    else:
+        others = [
+            min(PATTERNS, key=lambda p: sum(e for j, e in enumerate(errors[p]) if j != i)) for i in range(len(missions))
+        ]
+    if len(set(others)) > 1:
+        picks = ", ".join(f"without {name}: {label(p)}" for name, p in zip(names, others))
+        raise ConfigError(
+            f"dataset.levelling.axes: the missions disagree on the IMU axes' signs against the DVL's ({picks}): "
+            "set dataset.levelling.axes to how the sensors are mounted, e.g. [1, -1, 1]"
         )
-    return min(PATTERNS, key=lambda p: errors[p]), {" ".join(f"{s:+.0f}" for s in p): e for p, e in errors.items()}
+    return others[0], {label(p): sum(e) for p, e in errors.items()}
+
+
+def label(signs) -> str:
+    """Return a sign pattern as the summary writes it, e.g. '+1 -1 +1'."""
+    return " ".join(f"{s:+.0f}" for s in signs)
