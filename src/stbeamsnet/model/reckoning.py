@@ -42,10 +42,14 @@ def carried(imu: torch.Tensor, dvl: torch.Tensor, axes: torch.Tensor, weights: t
     return v + ((imu[:, :, 6:9] - transport) * weights[:, None]).sum(dim=1)
 
 
+def toward(mean, carried, share):
+    """Return (B, 3) the `share` of the way from `mean` to `carried`, torch tensors or numpy arrays alike."""
+    return mean + share * (carried - mean)
+
+
 def blended(imu: torch.Tensor, dvl: torch.Tensor, axes: torch.Tensor, weights: torch.Tensor, share) -> torch.Tensor:
     """Return (B, 3) the `share` of the way from the mean of the past vectors to `carried`."""
-    mean = dvl.mean(dim=1)
-    return mean + share * (carried(imu, dvl, axes, weights) - mean)
+    return toward(dvl.mean(dim=1), carried(imu, dvl, axes, weights), share)
 
 
 def carry_stats(train: dict[str, np.ndarray], stats: dict, model: ModelConfig, intervals: int) -> dict:
@@ -108,5 +112,5 @@ def reference_stats(train: dict[str, np.ndarray], stats: dict, model: ModelConfi
     if target == "blended":
         mean = train["dvl_past"].astype(np.float64).mean(axis=1)
         stats["carry_share"] = carry_share(train["target"].astype(np.float64), mean, reference)
-        reference = mean + stats["carry_share"] * (reference - mean)
+        reference = toward(mean, reference, stats["carry_share"])
     return {**stats, **residual_stats(train["target"], reference)}
