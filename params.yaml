@@ -75,11 +75,6 @@ split:
   - Trajectory2
   - Trajectory3
   - Trajectory4
-  - Trajectory5
-  - Trajectory6
-  - Trajectory7
-  - Trajectory8
-  - Trajectory9
   n_val: 1
 model:
   alpha: 2
@@ -162,7 +157,7 @@ mlflow:
   experiment: st-beamsnet
 tune:
   fold: Trajectory1
-  n_trials: 6
+  n_trials: 3
   max_epochs: 3
   storage: null
   study_name: st-beamsnet

@@ -416,6 +416,17 @@ def test_data_section_counts_the_masked_dvl_epochs_per_mission(tmp_path):
     ]
 
 
+def test_headline_names_the_missions_that_are_no_test_fold(report, tmp_path):
+    assert report[3].splitlines()[2].startswith("2 leave-one-mission-out folds, 28 outage epochs scored")
+    root = make_inputs(tmp_path)
+    summary = json.loads((root / "data/dataset/summary.json").read_text())
+    summary["missions"].append({**summary["missions"][0], "mission": "Trajectory3"})  # trains and validates only
+    write_json(root / "data/dataset/summary.json", summary)
+    paths, _ = run_report(root)
+    opening = paths.markdown.read_text().splitlines()[2]
+    assert opening.startswith("2 leave-one-mission-out folds (Trajectory3: training and validation only), 28 outage")
+
+
 def test_tuning_and_calibration_sections_when_their_outputs_exist(tmp_path):
     root = make_inputs(tmp_path)
     write_tuning(root)

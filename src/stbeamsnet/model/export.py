@@ -23,6 +23,7 @@ size alone is free), and a row whose past DVL vectors are NaN or inf gets flag 4
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import warnings
@@ -44,6 +45,7 @@ FLAGS = {
 }
 # The ONNX graph's extra flag, for what the TorchScript file raises on (module docstring).
 ONNX_FLAGS = {**FLAGS, 4: "dvl not finite: no forecast (NaN); runtime.OnnxForecast raises"}
+OPSET = 20  # the opset the dynamo exporter wrote before
 RANGE_MARGIN = 0.5  # "far outside": beyond the training range by more than this fraction of its span
 IMU_CHANNELS = ["acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z", "level_x", "level_y", "level_z"]
 IMU_UNITS = ["m/s^2"] * 3 + ["rad/s"] * 3 + ["m/s^2"] * 3
@@ -220,27 +222,32 @@ def export_onnx(
     channels = raw_channels(module.cfg)
     guarded = OnnxGuarded(Forecast(module), hp.imu_len, channels, hp.dvl_len, ranges, margin).eval()
     example = (torch.zeros(2, hp.imu_len, channels), torch.zeros(2, hp.dvl_len, 3))
-    batch = torch.export.Dim("B")
+    buffer = io.BytesIO()
     quiet = [logging.getLogger(name) for name in ("torch.onnx", "torch.export", "torch._export")]
     levels = [log.level for log in quiet]
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the exporter's notes on axis names and optional packages
+        warnings.simplefilter("ignore")  # the exporter's notes on axis names, tracing and its deprecation
         for log in quiet:
             log.setLevel(logging.ERROR)
         try:
-            program = torch.onnx.export(
+            # The TorchScript-based exporter: 1 to 2 s against the dynamo exporter's 9 to 15 s for the same graph,
+            # paid by the first seed of every fold (README, "Results of the default run").
+            torch.onnx.export(
                 guarded,
                 example,
+                buffer,
                 input_names=["imu", "dvl"],
                 output_names=["velocity", "flag"],
-                dynamic_shapes={"imu": {0: batch}, "dvl": {0: batch}},
-                dynamo=True,
-                verbose=False,
+                dynamic_axes={"imu": {0: "B"}, "dvl": {0: "B"}, "velocity": {0: "B"}, "flag": {0: "B"}},
+                opset_version=OPSET,
+                dynamo=False,
             )
         finally:
             for log, level in zip(quiet, levels):
                 log.setLevel(level)
-    proto = program.model_proto
+    import onnx  # here, not at the top: the entries that export nothing skip its import
+
+    proto = onnx.load_from_string(buffer.getvalue())
     meta = metadata(module, {**(extra or {}), "format": "onnx"}, ranges, margin, flags=ONNX_FLAGS)
     meta["guard"]["errors"] = "none raised in the graph: ONNX Runtime refuses a wrong shape; flag 4 is no forecast"
     entry = proto.metadata_props.add()

@@ -131,6 +131,8 @@ class PatchEmbedding(nn.Module):
         # The convolution as one matmul over unfolded windows: the same weights and numbers,
         # but no (B, C, L) transposes or contiguous copies and no oneDNN call set-up (measured
         # ~0.1 ms off a forecast and ~3 % off a training step).
+        if torch.onnx.is_in_onnx_export():  # the TorchScript-based exporter has no unfold of a free batch size
+            return self.conv(x.transpose(1, 2)).transpose(1, 2)  # (B, N, D)
         K, S = self.conv.kernel_size[0], self.conv.stride[0]
         w = x.unfold(1, K, S).flatten(2)  # (B, N, C*K), ordered as the (D, C, K) weights
         return F.linear(w, self.conv.weight.flatten(1), self.conv.bias)  # (B, N, D)

@@ -53,9 +53,10 @@ def build(inputs: Inputs, figures: dict[str, Path], traces: dict[str, Path]) -> 
     title = "ST-BeamsNet: forecasts during complete DVL outages" + (f" ({', '.join(about)})" if about else "")
     names = methods(inputs.metrics)
     stats = error_stats(inputs.predictions, names)
+    missions = [m["mission"] for m in (inputs.dataset or {}).get("missions", [])]
     return (
         [heading(title, level=1)]
-        + headline(inputs.metrics, inputs.predictions)
+        + headline(inputs.metrics, inputs.predictions, missions)
         + verdict.headline(inputs.metrics)
         + table2(inputs.metrics)
         + verdict.section(inputs.metrics, figures.get("improvement"))

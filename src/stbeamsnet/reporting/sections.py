@@ -91,11 +91,14 @@ def table2(metrics: dict) -> list[Block]:
     ]
 
 
-def headline(metrics: dict, predictions: dict[str, pd.DataFrame]) -> list[Block]:
-    """Return the opening lines: how much ST-BeamsNet beats MA on RMSE, here and in the paper."""
+def headline(metrics: dict, predictions: dict[str, pd.DataFrame], missions: list[str] = ()) -> list[Block]:
+    """Return the opening lines: how much ST-BeamsNet beats MA on RMSE, here and in the paper; of the dataset's
+    `missions`, those that are no test mission are named."""
     table_ = pooled(predictions)
+    others = [m for m in missions if m not in predictions]
+    trains = f" ({', '.join(others)}: training and validation only)" if others else ""
     lines = [
-        f"{len(predictions)} leave-one-mission-out folds, {len(table_)} outage epochs scored, "
+        f"{len(predictions)} leave-one-mission-out folds{trains}, {len(table_)} outage epochs scored, "
         f"mean true speed at them {fmt(float(np.mean(speed(table_, 'true'))), 3)} m/s "
         f"(the paper's test mission: {PAPER_MEAN_SPEED_MPS} m/s)."
     ]
