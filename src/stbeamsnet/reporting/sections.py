@@ -4,6 +4,7 @@ against the outage horizon and what it costs in distance."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -91,7 +92,7 @@ def table2(metrics: dict) -> list[Block]:
     ]
 
 
-def headline(metrics: dict, predictions: dict[str, pd.DataFrame], missions: list[str] = ()) -> list[Block]:
+def headline(metrics: dict, predictions: dict[str, pd.DataFrame], missions: Sequence[str] = ()) -> list[Block]:
     """Return the opening lines: how much ST-BeamsNet beats MA on RMSE, here and in the paper; of the dataset's
     `missions`, those that are no test mission are named."""
     table_ = pooled(predictions)
