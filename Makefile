@@ -14,7 +14,7 @@ SERVER_OPTS ?=  # more `mlflow server` options, e.g. --allowed-hosts for HOST=0.
 # DVC stages call `python` and `dvc`: the environment's, whether or not it is activated.
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: setup repro test lint ui server bench clean-env
+.PHONY: setup repro holdout test lint ui server bench clean-env
 
 setup: $(STAMP)
 
@@ -28,6 +28,11 @@ $(STAMP): requirements.lock pyproject.toml
 
 repro: setup
 	$(BIN)/dvc repro
+
+# After `make repro`, once per configuration: its models scored on simulated missions no choice has seen
+# (holdout.* in conf/; a new holdout.seed for every new configuration, never tuned on).
+holdout: setup
+	$(BIN)/python -m pipeline.holdout
 
 # Two pytest-xdist workers, a test file each at a time (a module's fixtures are built once); the
 # tests that race processes on purpose run afterwards, alone.

@@ -74,11 +74,10 @@ stages:
     outs:
       - ${paths.split}
 
-  train:
-    matrix:
-      fold: ${split.test_missions}
-      seed: ${train.seeds}
-    cmd: python -m pipeline.train ${CFG} train.fold=${item.fold} train.seed=${item.seed}
+  train:                  # every fold's every run: the configured model's seeds and the paper setup's ("ST-BeamsNet
+                          # (paper setup)": Table 1 and the paper's protocol), train.jobs of them side by side in one
+                          # process; a run already trained resumes from its checkpoint (train.resume) instead
+    cmd: python -m pipeline.train ${CFG} train.fold=all train.setup=both
     deps:
       - ${paths.dataset}
       - ${paths.split}
@@ -87,6 +86,7 @@ stages:
       - src/stbeamsnet/model
       - src/stbeamsnet/evaluation
       - src/stbeamsnet/frames.py
+      - src/stbeamsnet/recursion.py
       - src/stbeamsnet/names.py
       - src/stbeamsnet/plots.py
       - src/stbeamsnet/tracking.py
@@ -113,8 +113,9 @@ stages:
       - train.rollout
       - train.rollout_s
       - train.rollout_weight
-      - train.seeds.0         # the first seed exports the onboard model (train.export); a seed added reruns no entry
+      - train.seeds
       - train.export
+      - paper_setup
       - seed                  # the test noise draws
       - evaluate.noise_draws
       - dataset.train_on
@@ -123,51 +124,11 @@ stages:
       - horizon
       - train.threads         # the summation order, so the last bits
     outs:
-      - ${paths.models}/${item.fold}/seed${item.seed}:   # best.ckpt, last.ckpt; model.ts and model.onnx (the onboard exports, train.export)
-          persist: true   # an interrupted entry resumes from its last checkpoint (train.resume)
-      - ${paths.forecasts}/${item.fold}/seed${item.seed}.csv
-      - ${paths.horizon}/${item.fold}/seed${item.seed}.csv
-      - ${paths.fold_metrics}/${item.fold}/seed${item.seed}.json:
-          cache: false
-
-  train_paper:            # "ST-BeamsNet (paper setup)": Table 1 and the paper's protocol, beside the configured model
-    matrix:
-      fold: ${split.test_missions}
-      seed: ${paper_setup.seeds}
-    cmd: python -m pipeline.train ${CFG} train.fold=${item.fold} train.seed=${item.seed} train.setup=paper
-    deps:
-      - ${paths.dataset}
-      - ${paths.split}
-      - pipeline/train.py
-      - src/stbeamsnet/data
-      - src/stbeamsnet/model
-      - src/stbeamsnet/evaluation
-      - src/stbeamsnet/frames.py
-      - src/stbeamsnet/names.py
-      - src/stbeamsnet/plots.py
-      - src/stbeamsnet/tracking.py
-      - src/stbeamsnet/__init__.py
-      - src/stbeamsnet/config.py
-      - src/stbeamsnet/errors.py
-      - src/stbeamsnet/io.py
-      - pipeline/__init__.py
-    params:
-      - paper_setup.model
-      - paper_setup.train
-      - paper_setup.seeds.0   # the first seed exports, if paper_setup.train.export says so
-      - seed                  # the test noise draws
-      - evaluate.noise_draws
-      - dataset.train_on
-      - dataset.noise
-      - ingest.window
-      - horizon
-      - train.threads         # the summation order, so the last bits
-    outs:
-      - ${paths.models}/${item.fold}/paper_seed${item.seed}:   # best.ckpt, last.ckpt; model.ts and model.onnx (paper_setup.train.export)
-          persist: true   # an interrupted entry resumes from its last checkpoint (train.resume)
-      - ${paths.forecasts}/${item.fold}/paper_seed${item.seed}.csv
-      - ${paths.horizon}/${item.fold}/paper_seed${item.seed}.csv
-      - ${paths.fold_metrics}/${item.fold}/paper_seed${item.seed}.json:
+      - ${paths.models}:      # <fold>/<setup>seed<seed>/: best.ckpt, last.ckpt; model.ts and model.onnx (train.export)
+          persist: true       # an interrupted run resumes from its last checkpoint (train.resume)
+      - ${paths.forecasts}    # <fold>/seed<seed>.csv, paper_seed<seed>.csv: every method under every noise draw
+      - ${paths.horizon}      # the same under long outages
+      - ${paths.fold_metrics}:  # their metrics, and <run>.validation.json: the validation missions' scores
           cache: false
 
   evaluate:
@@ -175,11 +136,13 @@ stages:
     deps:
       - ${paths.forecasts}
       - ${paths.horizon}
+      - ${paths.fold_metrics}   # the validation missions' scores (metrics.json's validation)
       - pipeline/evaluate.py
       - src/stbeamsnet/data
       - src/stbeamsnet/model
       - src/stbeamsnet/evaluation
       - src/stbeamsnet/frames.py
+      - src/stbeamsnet/recursion.py
       - src/stbeamsnet/names.py
       - src/stbeamsnet/tracking.py
       - src/stbeamsnet/__init__.py
@@ -215,6 +178,7 @@ stages:
       - src/stbeamsnet/model
       - src/stbeamsnet/evaluation
       - src/stbeamsnet/frames.py
+      - src/stbeamsnet/recursion.py
       - src/stbeamsnet/names.py
       - src/stbeamsnet/plots.py
       - src/stbeamsnet/tracking.py
@@ -257,8 +221,8 @@ stages:
           cache: false
       - ${paths.tuning}/trials.csv:
           cache: false
-      - ${paths.models}/tuned:
-          persist: true   # an interrupted final training resumes (train.resume)
+      - ${paths.tuning}/model:
+          persist: true   # the tuned model's checkpoints: an interrupted final training resumes (train.resume)
     metrics:
       - ${paths.tuning}/summary.json:
           cache: false

@@ -75,6 +75,11 @@ split:
   - Trajectory2
   - Trajectory3
   - Trajectory4
+  - Trajectory5
+  - Trajectory6
+  - Trajectory7
+  - Trajectory8
+  - Trajectory9
   n_val: 1
 model:
   alpha: 2
@@ -102,7 +107,8 @@ train:
   batch_size: 64
   max_epochs: 5
   patience: 5
-  threads: 2
+  threads: 1
+  jobs: 2
   resume: true
   target: blended
   fresh_noise: true
@@ -135,8 +141,8 @@ paper_setup:
   train:
     lr: 0.001
     batch_size: 64
-    max_epochs: 3
-    patience: 3
+    max_epochs: 5
+    patience: 5
     target: residual
     fresh_noise: false
     imu_intervals: 1
@@ -152,6 +158,12 @@ evaluate:
   noise_draws: 5
   bootstrap: 2000
   block_epochs: 10
+holdout:
+  seed: 1042
+  n_missions: 9
+  dir: data/holdout
+  out_md: reports/holdout.md
+  out_json: reports/holdout.json
 mlflow:
   tracking_uri: null
   experiment: st-beamsnet

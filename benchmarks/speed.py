@@ -2,38 +2,108 @@
 
     python benchmarks/speed.py [--threads 2] [--batch-size 64] [--seconds 10] [--compile] [--bf16]
 
-The Table 1 model on random data of the real shapes (IMU (B, 100, 6), DVL (B, 3, 3)),
-trained with MSE and Adam (fused, its CPU kernel, as training uses; plain and foreach Adam
-alongside). The machine is shared and stalls now and then, so throughput is the median over
-short windows, the variants interleaved, and the load average at the start says whether
-something else ran. `ratio_of_matmul_peak` is the fused step's achieved FLOP/s over the best
+The Table 1 model (the paper setup) and the configured model (model.*: IMU (B, 400, C), its added channels
+included) on random data of the real shapes, trained with MSE and Adam (fused, its CPU kernel, as training
+uses; plain and foreach Adam alongside). For the configured model, "seeds" compares how a fold's seeds can be
+trained on this machine: one at a time with 1 or 2 threads, two one-thread runs side by side in forked
+processes (what the train stage does, train.jobs), all three as one batched ensemble (torch.func.vmap over
+stacked weights), and the batch sizes around train.batch_size. The machine is shared and stalls now and then,
+so throughput is the median over short windows, the variants interleaved, and the load average at the start
+says whether something else ran. `ratio_of_matmul_peak` is the fused step's achieved FLOP/s over the best
 dense float32 matmul's. `--bf16` also times the fused step under bf16 autocast (fp32 master
 weights), a change of numerics that training does not make.
 """
 
 import argparse
+import copy
 import json
+import multiprocessing
 import os
 import platform
 import resource
 import statistics
 import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
 
 import torch
 import torch.nn.functional as F
+from threadpoolctl import threadpool_limits
+from torch.func import functional_call, stack_module_state
 from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.flop_counter import FlopCounterMode
 
-from stbeamsnet.model.network import TABLE1, STBeamsNet, count_parameters
+from stbeamsnet.model.network import TABLE1, ModelConfig, STBeamsNet, count_parameters, n_input_channels
+
+# vmap has no batching rule for the CPU flash-attention kernel and falls back to a loop; that is what is measured.
+warnings.filterwarnings("ignore", message=".*batching rule.*")
 
 IMU_LEN, IMU_CH, DVL_LEN, DVL_CH = 100, 6, 3, 3
+CONFIGURED = ModelConfig()  # conf's model.*, which a test keeps equal to the dataclass defaults
+CONFIGURED_LEN, CONFIGURED_CH = 4 * IMU_LEN, n_input_channels(CONFIGURED)  # train.imu_intervals = 4
 
 
-def random_batch(B: int, g: torch.Generator):
+def random_batch(B: int, g: torch.Generator, L: int = IMU_LEN, C: int = IMU_CH):
     """Returns random normalised IMU windows, past DVL vectors and targets for B samples."""
-    imu = torch.randn(B, IMU_LEN, IMU_CH, generator=g)
+    imu = torch.randn(B, L, C, generator=g)
     dvl = torch.randn(B, DVL_LEN, DVL_CH, generator=g)
     return imu, dvl, torch.randn(B, 3, generator=g)
+
+
+def step_rate(model, B: int, seconds: float, threads: int, seed: int = 0) -> float:
+    """Returns the median samples/s of fused-AdamW + MSE steps of `model` at batch B on `threads` threads."""
+    torch.set_num_threads(threads)
+    g = torch.Generator().manual_seed(seed)
+    imu, dvl, y = random_batch(B, g, CONFIGURED_LEN, CONFIGURED_CH)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        F.mse_loss(model(imu, dvl), y).backward()
+        opt.step()
+
+    return B / statistics.median(time_calls(step, seconds, warmup=3))
+
+
+def _configured(seed: int) -> STBeamsNet:
+    torch.manual_seed(seed)
+    return STBeamsNet(CONFIGURED, CONFIGURED_LEN, CONFIGURED_CH, DVL_LEN, DVL_CH)
+
+
+def _one_thread_run(seed_seconds: tuple[int, float, int]) -> float:
+    seed, seconds, B = seed_seconds
+    with threadpool_limits(1):
+        return step_rate(_configured(seed), B, seconds, threads=1, seed=seed)
+
+
+def seeds_together(B: int, seconds: float, seeds: int = 3) -> dict:
+    """Returns samples/s of the configured model's seeds trained one at a time, side by side, and batched."""
+    out = {
+        "one_run_2_threads": step_rate(_configured(0), B, seconds, threads=2),
+        "one_run_1_thread": step_rate(_configured(0), B, seconds, threads=1),
+    }
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
+        rates = list(pool.map(_one_thread_run, [(s, seconds, B) for s in range(2)]))
+    out["two_runs_side_by_side_1_thread_each"] = sum(rates)
+    params, buffers = stack_module_state([_configured(s) for s in range(seeds)])
+    params = {k: torch.nn.Parameter(v) for k, v in params.items()}
+    base = copy.deepcopy(_configured(0)).to("meta")
+    batched = torch.func.vmap(lambda p, b, imu, dvl: functional_call(base, (p, b), (imu, dvl)))
+    g = torch.Generator().manual_seed(0)
+    imu, dvl, y = (t.expand(seeds, *t.shape).contiguous() for t in random_batch(B, g, CONFIGURED_LEN, CONFIGURED_CH))
+    opt = torch.optim.AdamW(params.values(), lr=1e-3, fused=True)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        F.mse_loss(batched(params, buffers, imu, dvl), y).backward()
+        opt.step()
+
+    for threads in (1, 2):
+        torch.set_num_threads(threads)
+        out[f"vmap_{seeds}_seeds_{threads}_threads"] = seeds * B / statistics.median(time_calls(step, seconds, 3))
+    for size in (32, 128, 256):
+        out[f"one_run_1_thread_batch_{size}"] = step_rate(_configured(0), size, seconds, threads=1)
+    return {k: round(v, 1) for k, v in out.items()}
 
 
 def count_flops(model, imu, dvl, y) -> tuple[int, int]:
@@ -146,6 +216,14 @@ def main():
     rate = statistics.median(rates["fused"])
     achieved = flops_per_sample * rate
 
+    # The configured model: its FLOPs per sample, its rate and share of the peak, then how its seeds train.
+    configured = _configured(0)
+    c_imu, c_dvl, c_y = random_batch(B, g, CONFIGURED_LEN, CONFIGURED_CH)
+    c_flops = count_flops(configured, c_imu, c_dvl, c_y)[1] / B
+    seeds = seeds_together(B, args.seconds / 2)
+    best = max(seeds["two_runs_side_by_side_1_thread_each"], seeds["one_run_2_threads"])
+    torch.set_num_threads(args.threads)
+
     model.eval()
     imu1, dvl1, _ = random_batch(1, g)
     torch.set_num_threads(1)
@@ -174,6 +252,15 @@ def main():
                 "forecast_latency_ms_1thread_median": round(1e3 * statistics.median(lat), 3),
                 "forecast_latency_ms_1thread_p90": round(1e3 * sorted(lat)[int(0.9 * len(lat))], 3),
                 **compiled,
+                "configured": {
+                    "parameters": count_parameters(configured),
+                    "flops_per_sample_train_step": int(c_flops),
+                    "train_samples_per_s_one_run": seeds["one_run_2_threads"],
+                    "ratio_of_matmul_peak_one_run": round(c_flops * seeds["one_run_2_threads"] / mm_peak, 3),
+                    "train_samples_per_s_best": best,
+                    "ratio_of_matmul_peak_best": round(c_flops * best / mm_peak, 3),
+                    "seeds": seeds,
+                },
                 "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
                 "loadavg_1min_at_start": round(load_at_start, 2),
             },

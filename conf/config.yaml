@@ -102,12 +102,14 @@ train:
   seeds: [42, 43, 44]     # a model per seed; st_beamsnet_ens is the mean of their forecasts
   seed: null              # the one seed of seeds a process trains (each DVC entry's); null: every seed
   export: first           # which seeds export the onboard model (model.ts, model.onnx, the MLflow model): first | every | none
-  setup: configured       # configured: model.* and train.*; paper: paper_setup.* (the train_paper stages)
+  setup: configured       # configured: model.* and train.*; paper: paper_setup.*; both (the train stage): each in turn
   lr: 0.001               # peak learning rate
   batch_size: 64
   max_epochs: 5           # the one-cycle schedule's length, cut for the 20-minute default run (profile=full: 16)
   patience: 5             # early stopping on the validation loss (= max_epochs: none; the best validation epoch is kept)
-  threads: 2
+  threads: 1              # torch threads of each training run: on 2 cores two one-thread runs side by side train
+                          # 1.7 x the samples/s of one two-thread run (benchmarks/speed.py)
+  jobs: 2                 # training runs of one process side by side (the fold's seeds and setups), forked
   resume: true            # continue an interrupted fold from its last checkpoint
   target: blended         # what the network regresses: propagated (v - the past vectors dead-reckoned to t_k by the
                           # levelled acceleration and the transport term, docs/verdict.md "Dead reckoning from the past
@@ -130,14 +132,23 @@ train:
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one
   seeds: [42]
   model: {alpha: 2, beta: 1, gamma: 1, D: 128, h: 8, ffe: 256, b: 2, k: 3, dvl_gamma: 1, integrals: false, rotation: false, levelled: false}   # Table 1
-  train: {lr: 0.001, batch_size: 64, max_epochs: 3, patience: 3, target: residual, fresh_noise: false,
+  train: {lr: 0.001, batch_size: 64, max_epochs: 5, patience: 5, target: residual, fresh_noise: false,
           imu_intervals: 1, optimizer: adam, weight_decay: 0.0, schedule: constant, mirror: false,
-          val_draws: 1, ema_decay: 0.0, rollout: 0.0, export: none}   # a reproduction row: the configured model is the one to fly
+          val_draws: 1, ema_decay: 0.0, rollout: 0.0, export: none}   # a reproduction row: the configured model is the one to fly;
+                          # the configured model's budget (max_epochs, patience), so that the two rows compare like with like
 
 evaluate:
   noise_draws: 5          # test DVL noise realisations per outage epoch; draw 0 is the dataset's (the paper's protocol)
   bootstrap: 2000         # cluster-bootstrap resamples of every confidence interval
   block_epochs: 10        # a fold's CIs resample blocks of this many consecutive outage epochs
+
+holdout:                  # `make holdout` after `make repro`: the frozen configuration scored, once, on missions no choice has seen
+  seed: 1042              # the hold-out's simulate seed: a fresh one for every new configuration; never tuned on (a
+                          # section of its own, not simulate.*: changing it changes no DVC stage's params)
+  n_missions: 9           # simulated with simulate.* and this seed, named Holdout1..N (as many as the folds)
+  dir: data/holdout       # raw/ (the simulator's layout), ingested/, dataset/
+  out_md: reports/holdout.md
+  out_json: reports/holdout.json
 
 mlflow:
   tracking_uri: null      # null: sqlite:///<repo>/mlflow.db

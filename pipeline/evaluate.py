@@ -8,7 +8,8 @@ import hydra
 from stbeamsnet import tracking
 from stbeamsnet.config import plain, simulated_missions, to_dataclass
 from stbeamsnet.errors import one_line_errors
-from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon
+from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon, validation_summary
+from stbeamsnet.io import write_json
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
@@ -27,6 +28,9 @@ def main(cfg) -> None:
         Path(cfg.paths.metrics),
         Path(cfg.paths.predictions),
     )
+    # What a choice between configurations reads: never the test missions' figures above.
+    metrics["validation"] = validation_summary(Path(cfg.paths.fold_metrics), folds, seeds, paper_seeds)
+    write_json(Path(cfg.paths.metrics), metrics)
     # The navigation-frame position error is meaningful only where the GT attitude is exact.
     horizon = evaluate_horizon(
         Path(cfg.paths.horizon),
@@ -49,6 +53,11 @@ def main(cfg) -> None:
         print(
             f"evaluate: {method:18s} rmse {m['rmse']:.4f} m/s, {m['vs_ma_pct']:+.1f} % vs MA "
             f"(95 % CI {low:+.1f} .. {high:+.1f}), {m['x_oracle']:.2f} x oracle"
+        )
+    for method, m in metrics["validation"]["methods"].items():
+        print(
+            f"evaluate: validation {method:18s} rmse {m['rmse_mps']:.4f} m/s, "
+            f"at {metrics['validation']['steps'][-1]} s {m['horizon_rmse_mps'][-1]:.3f} m/s"
         )
     print(f"evaluate: {horizon['outages']} outages of {cfg.horizon.max_s} s in {cfg.paths.horizon_metrics}")
 

@@ -1,5 +1,5 @@
-"""DVC stages `train` (one per fold x seed) and `train_paper` (the paper's setup), and Hydra sweeps:
-`python -m pipeline.train -m model.D=32,64`
+"""DVC stage `train` (every fold, every seed of the configured model and of the paper setup, `train.setup=both`,
+`train.jobs` runs side by side) and Hydra sweeps: `python -m pipeline.train -m model.D=32,64`
 (`hydra/launcher=joblib` runs the sweep's jobs in parallel processes).
 
 Run by DVC, an entry's outs go to their fixed paths. In a Hydra multirun they go to the job's own folder
@@ -9,6 +9,7 @@ mission's long-outage forecasts (horizon); the first seed of each fold (train.ex
 model, model.ts and model.onnx.
 """
 
+from dataclasses import replace
 from pathlib import Path
 
 import hydra
@@ -22,12 +23,26 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import load
 from stbeamsnet.data.split import read_folds, read_stats
 from stbeamsnet.errors import ConfigError, one_line_errors
+from stbeamsnet.evaluation.entries import Entry, run_entries
 from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon
-from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, Tracking, run_fold
+from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, Tracking
 from stbeamsnet.evaluation.horizon import HorizonConfig, check_horizon
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.training import TrainConfig, check_train, exports
 from stbeamsnet.names import MODEL, PAPER
+
+
+def setup_config(cfg, setup: str) -> tuple[ModelConfig, TrainConfig]:
+    """Return the model and training settings of a setup: configured (model.*, train.*) or paper (paper_setup.*,
+    the rest of train.* beside them)."""
+    if setup == "configured":
+        train = to_dataclass(TrainConfig, cfg.train, "train")
+        return to_dataclass(ModelConfig, cfg.model, "model"), train
+    settings = {**OmegaConf.to_container(cfg.train, resolve=True), **cfg.paper_setup.train}
+    train = to_dataclass(TrainConfig, {**settings, "seeds": list(cfg.paper_setup.seeds)}, "paper_setup.train")
+    train = replace(train, seed=None)  # train.seed may name a configured seed only; the caller picks the seeds
+    check_train(train)
+    return to_dataclass(ModelConfig, cfg.paper_setup.model, "paper_setup.model"), train
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
@@ -37,20 +52,11 @@ def main(cfg) -> None:
     sweep = hydra_cfg.mode == RunMode.MULTIRUN
     if sweep:  # jobs side by side (hydra/launcher=joblib) share the cores; logged as the job ran
         cfg.train.threads = job_threads(cfg.train.threads, hydra_cfg.launcher.get("n_jobs"))
+        cfg.train.jobs = job_threads(cfg.train.jobs, hydra_cfg.launcher.get("n_jobs"))
     train = to_dataclass(TrainConfig, cfg.train, "train")
     check_train(train)
-    paper = train.setup == "paper"
-    if paper:  # the paper's model, training settings and seeds, on this run's folds
-        model = to_dataclass(ModelConfig, cfg.paper_setup.model, "paper_setup.model")
-        settings = {
-            **OmegaConf.to_container(cfg.train, resolve=True),
-            **cfg.paper_setup.train,
-            "seeds": list(cfg.paper_setup.seeds),
-        }
-        train = to_dataclass(TrainConfig, settings, "paper_setup.train")
-        check_train(train)
-    else:
-        model = to_dataclass(ModelConfig, cfg.model, "model")
+    setups = ["configured", "paper"] if train.setup == "both" else [train.setup]
+    configs = {setup: setup_config(cfg, setup) for setup in setups}
     horizon = to_dataclass(HorizonConfig, cfg.horizon, "horizon")
     check_horizon(horizon)
     scoring = to_dataclass(EvaluateConfig, cfg.evaluate, "evaluate")
@@ -72,32 +78,45 @@ def main(cfg) -> None:
         dataset=Path(cfg.paths.dataset),
     )
     samples = load(Path(cfg.paths.dataset) / "samples.npz")
-    seeds = list(train.seeds) if train.seed is None else [train.seed]
-    for name in names:
-        for seed in seeds:
-            run = FoldRun(
-                fold=folds[name],
-                seed=seed,
-                method=PAPER if paper else MODEL,
-                model=model,
-                train=train,
-                noise=noise,
-                draws=scoring.noise_draws,
-                draw_seed=cfg.seed,
-                imu_len=train.imu_intervals * cfg.ingest.window,
-                train_on=cfg.dataset.train_on,
-                horizon_s=horizon.max_s,
-                export=exports(train, seed),
-            )
-            outputs = FoldOutputs.under(root, cfg.paths, name, seed, train.setup)
-            metrics = run_fold(samples, run, read_stats(Path(cfg.paths.split), name), outputs, track)
-            print(f"train {name} seed {seed}: " + ", ".join(f"{m} rmse {v['rmse']:.4f}" for m, v in metrics.items()))
-    if sweep and not paper:
+    chosen = {  # train.seed: the one seed to train, of whichever setup has it
+        setup: [s for s in settings.seeds if train.seed in (None, s)] for setup, (_, settings) in configs.items()
+    }
+    stats = {name: read_stats(Path(cfg.paths.split), name) for name in names}
+    entries = []
+    # The paper setup first: its Table 1 network is the longest run, and the workers take the runs in order.
+    for setup in reversed(setups):
+        model, settings = configs[setup]
+        for name in names:
+            for seed in chosen[setup]:
+                run = FoldRun(
+                    fold=folds[name],
+                    seed=seed,
+                    method=PAPER if setup == "paper" else MODEL,
+                    model=model,
+                    train=settings,
+                    noise=noise,
+                    draws=scoring.noise_draws,
+                    draw_seed=cfg.seed,
+                    imu_len=settings.imu_intervals * cfg.ingest.window,
+                    train_on=cfg.dataset.train_on,
+                    horizon_s=horizon.max_s,
+                    export=exports(settings, seed),
+                )
+                outputs = FoldOutputs.under(root, cfg.paths, name, seed, setup)
+                entries.append(Entry(run, stats[name], outputs, track))
+    for entry, metrics in zip(entries, run_entries(samples, entries, train.jobs)):
+        run = entry.run
+        print(
+            f"train {run.fold.name} {run.method} seed {run.seed}: "
+            + ", ".join(f"{m} rmse {v['rmse']:.4f}" for m, v in metrics.items())
+        )
+    seeds, paper_seeds = chosen.get("configured", []), chosen.get("paper", [])
+    if sweep and seeds:
         evaluate(
             root / cfg.paths.forecasts,
             names,
             seeds,
-            [],
+            paper_seeds,
             scoring,
             cfg.seed,
             root / cfg.paths.metrics,
@@ -107,7 +126,7 @@ def main(cfg) -> None:
             root / cfg.paths.horizon,
             names,
             seeds,
-            [],
+            paper_seeds,
             root / cfg.paths.horizon_metrics,
             nav_frame=simulated_missions(cfg.data.raw_dir, cfg.paths.simulated),
         )

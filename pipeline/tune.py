@@ -39,9 +39,7 @@ def main(cfg) -> None:
     draws = to_dataclass(EvaluateConfig, cfg.evaluate, "evaluate").noise_draws
     fold = settings.pick_fold(read_folds(Path(cfg.paths.split)), tune.fold)
     seed = train.seeds[0]  # trials and the held-out score train with the first seed, as its configured model did
-    paths = settings.TuningPaths.under(
-        cfg.paths.tuning, cfg.paths.figures, cfg.paths.models, cfg.paths.fold_metrics, fold.name, seed
-    )
+    paths = settings.TuningPaths.under(cfg.paths.tuning, cfg.paths.figures, cfg.paths.fold_metrics, fold.name, seed)
     if not tune.worker:
         results.check_inputs(paths, fold.name)
     storage = open_storage(tune.storage, paths.study, tune.heartbeat_s)

@@ -16,19 +16,21 @@ def test_profiles_change_what_they_claim():
     default, full = plain(compose()), plain(compose(["profile=full"]))
     assert tiny["profile_name"] == "tiny" and tiny["simulate"]["n_missions"] == 3
     assert tiny["split"]["test_missions"] == ["Trajectory1", "Trajectory2"]  # the third only fits and validates
-    # full is the default run trained longer on missions as long as the real logs, every mission a test fold and a
-    # longer study, nothing else.
+    # full is the default run trained longer on missions as long as the real logs and a longer study, nothing else;
+    # both score every mission as a test fold.
     assert (default["simulate"]["duration_s"], full["simulate"]["duration_s"]) == (320, 400)
-    assert len(default["split"]["test_missions"]) == 4 and len(full["split"]["test_missions"]) == 9
+    assert len(default["split"]["test_missions"]) == len(full["split"]["test_missions"]) == 9
     assert default["tune"]["fold"] in default["split"]["test_missions"]
     assert (default["tune"]["n_trials"], full["tune"]["n_trials"]) == (3, 6)
     assert (default["train"]["max_epochs"], full["train"]["max_epochs"]) == (5, 16)
-    assert (default["paper_setup"]["train"]["max_epochs"], full["paper_setup"]["train"]["max_epochs"]) == (3, 12)
+    # The paper setup's row trains with the configured model's budget in every profile: like compared with like.
+    for cfg in (tiny, default, full, paper):
+        budget = {k: cfg["train"][k] for k in ("max_epochs", "patience")}
+        assert {k: cfg["paper_setup"]["train"][k] for k in budget} == budget, cfg["profile_name"]
     epochs = {"max_epochs", "patience"}
     for cfg in (default, full):
         cfg.pop("profile_name")
         cfg["simulate"].pop("duration_s")
-        cfg["split"].pop("test_missions")
         cfg["tune"].pop("n_trials")
         for part in (cfg["train"], cfg["paper_setup"]["train"], cfg["tune"]):
             for key in epochs & part.keys():

@@ -39,14 +39,14 @@ def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp
 
     project = make_project(tmp_path / "project", [])
     # README's command; -S recomposes params.yaml from conf/, so the profile is named with it.
-    # One training seed: the masking is the same for every seed, and each seed is an entry per fold.
+    # One training seed: the masking is the same for every seed, and each seed is one more run per fold.
     log = dvc(
         project,
         "exp",
         "run",
         *("-S", "profile=tiny", "-S", f"data.raw_dir={raw}", "-S", "train.threads=1", "-S", "train.seeds=[42]"),
     )
-    for stage in ("simulate", "ingest", "train@Trajectory2-42", "train_paper@Trajectory2-42", "evaluate", "tune"):
+    for stage in ("simulate", "ingest", "train", "evaluate", "tune"):
         assert f"Running stage '{stage}'" in log
     assert "Running stage 'report'" in log
     params = yaml.safe_load((project / "params.yaml").read_text())

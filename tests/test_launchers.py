@@ -53,8 +53,9 @@ def test_queued_dvc_experiments_run_two_at_a_time(tmp_path):
     uri = f"mlflow.tracking_uri=sqlite:///{tmp_path / 'mlflow.db'}"  # the queued copies' own go with them
     # -S composes params.yaml anew from conf/: without profile=tiny an experiment is the default profile.
     for b in (1, 2):
-        settings = ["-S", "profile=tiny", "-S", f"model.b={b}", "-S", "train.threads=1", "-S", uri]
-        dvc(project, "exp", "run", "--queue", "-n", f"b{b}", *settings, "train@Trajectory1-42")
+        settings = ["-S", "profile=tiny", "-S", f"model.b={b}", "-S", "train.jobs=1", "-S", uri]
+        one = ["-S", "split.test_missions=[Trajectory1]", "-S", "train.seeds=[42]", "-S", "tune.fold=Trajectory1"]
+        dvc(project, "exp", "run", "--queue", "-n", f"b{b}", *settings, *one, "train")
     dvc(project, "queue", "start", "-j", "2")
     deadline = time.monotonic() + 1200
     while "Running" in (status := dvc(project, "queue", "status")) or "Queued" in status:

@@ -65,10 +65,7 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     params = yaml.safe_load((project / "params.yaml").read_text())
     folds, seeds = params["split"]["test_missions"], params["train"]["seeds"]
     paper_seeds = params["paper_setup"]["seeds"]
-    entries = [f"train@{f}-{s}" for f in folds for s in seeds] + [
-        f"train_paper@{f}-{s}" for f in folds for s in paper_seeds
-    ]
-    for stage in ["simulate", "ingest", "dataset", "split", *entries, "evaluate", "tune", "report"]:
+    for stage in ["simulate", "ingest", "dataset", "split", "train", "evaluate", "tune", "report"]:
         assert f"Running stage '{stage}'" in log
     assert "GPU available" in log and "litlogger" not in log  # Lightning's own lines, less its advert
     metrics = json.loads((project / "reports/metrics.json").read_text())
@@ -117,29 +114,55 @@ def test_second_repro_does_nothing(tiny):
     assert "Running stage" not in log
 
 
-def test_an_added_seed_adds_its_own_entries_and_leaves_the_trained_ones_alone(tiny):
+def test_an_added_seed_reruns_the_train_stage_and_the_verdict_and_nothing_before(tiny):
     project, _ = tiny
     text = (project / "params.yaml").read_text()
     params = yaml.safe_load(text)
-    folds, seeds, paper_seeds = (
-        params["split"]["test_missions"],
-        params["train"]["seeds"],
-        params["paper_setup"]["seeds"],
-    )
-    params["train"]["seeds"] = [*seeds, 7]
-    params["paper_setup"]["seeds"] = [*paper_seeds, 7]
+    params["train"]["seeds"] = [*params["train"]["seeds"], 7]
+    params["paper_setup"]["seeds"] = [*params["paper_setup"]["seeds"], 7]
     (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
     try:
         status = dvc(project, "status")
     finally:
         (project / "params.yaml").write_text(text)
-    stale = {line[:-1] for line in status.splitlines() if line.startswith("train") and line.endswith(":")}
-    assert stale == {f"{stage}@{f}-7" for f in folds for stage in ("train", "train_paper")}
-    assert "evaluate:" in status  # the ensemble and the verdict take the new seed in
+    stale = {line[:-1] for line in status.splitlines() if line.endswith(":") and not line[0].isspace()}
+    assert {"train", "evaluate"} <= stale and not stale & {"simulate", "ingest", "dataset", "split"}
+
+
+def test_the_runs_of_one_process_side_by_side_give_what_each_gives_alone(tiny, tmp_path):
+    """train.jobs=2 forks workers that train a fold's runs two at a time: each run's numbers are its own."""
+    project, _ = tiny
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    run(
+        [
+            sys.executable,
+            "-m",
+            "pipeline.train",
+            "--config-dir",
+            ".",
+            "--config-name",
+            "params",
+            "train.fold=Trajectory2",
+            "train.seed=43",
+            "train.jobs=1",
+            "train.export=none",
+            f"paths.models={alone}/models",
+            f"paths.forecasts={alone}/forecasts",
+            f"paths.horizon={alone}/horizon",
+            f"paths.fold_metrics={alone}/fold_metrics",
+            f"mlflow.tracking_uri=sqlite:///{alone}/mlflow.db",  # the fixture's store keeps its one execution
+            "hydra.run.dir=outputs/alone",
+        ],
+        project,
+    )
+    for folder in ("forecasts", "horizon"):
+        together = (project / "reports" / folder / "Trajectory2" / "seed43.csv").read_text()
+        assert (alone / folder / "Trajectory2" / "seed43.csv").read_text() == together
 
 
 # TrainConfig keys that a stage's command line sets, or that leave the trained weights as they are
-NOT_PARAMS = {"fold", "seed", "setup", "seeds", "resume"}
+NOT_PARAMS = {"fold", "seed", "setup", "seeds", "resume", "jobs"}
 
 
 @pytest.mark.parametrize("stage", ["train", "tune"])
@@ -161,11 +184,8 @@ def test_a_rollout_change_makes_every_training_entry_stale(tiny):
         status = dvc(project, "status")
     finally:
         (project / "params.yaml").write_text(text)
-    stages = [line[:-1] for line in status.splitlines() if line.endswith(":") and not line[0].isspace()]
-    stale = {name.split("@")[0] for name in stages}
-    entries = [name for name in stages if name.startswith("train@")]
-    assert {"train", "tune"} <= stale and "train_paper" not in stale
-    assert len(entries) == len(params["split"]["test_missions"]) * len(params["train"]["seeds"])
+    stale = {line[:-1] for line in status.splitlines() if line.endswith(":") and not line[0].isspace()}
+    assert {"train", "tune"} <= stale and not stale & {"simulate", "ingest", "dataset", "split"}
 
 
 def test_noise_change_reruns_dataset_and_split_only(tiny):
@@ -210,7 +230,7 @@ def test_mlflow_has_a_parent_with_one_child_per_fold_and_seed(tiny):
 REAL = ROOT.parent / "shared" / "data" / "snapir-akit"
 
 
-ENTRY = "train@Trajectory1-42"
+ENTRY = "train"
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
@@ -299,7 +319,7 @@ def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp
     import optuna
 
     project = make_project(tmp_path, ["profile=tiny", "tune.n_trials=4"])
-    dvc(project, "repro", "train@Trajectory1-42")
+    dvc(project, "repro", "train")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "dvc", "repro", "tune"],
@@ -357,7 +377,7 @@ def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp
 def test_bad_tune_settings_fail_before_any_trial_and_touch_nothing(tiny, override, message):
     project, _ = tiny
     tuning_dir = project / "reports" / "tuning"
-    before = {p: p.read_bytes() for p in tuning_dir.iterdir()}
+    before = {p: p.read_bytes() for p in tuning_dir.iterdir() if p.is_file()}
     done = run(
         [
             sys.executable,
@@ -375,7 +395,7 @@ def test_bad_tune_settings_fail_before_any_trial_and_touch_nothing(tiny, overrid
     )
     assert done.returncode != 0 and "Traceback" not in done.stderr
     assert message in done.stderr + done.stdout
-    assert {p: p.read_bytes() for p in tuning_dir.iterdir()} == before
+    assert {p: p.read_bytes() for p in tuning_dir.iterdir() if p.is_file()} == before
 
 
 def test_a_stage_that_got_sigint_never_exits_0_even_if_a_library_swallowed_it():

@@ -21,6 +21,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -182,13 +183,15 @@ def flatten(params: dict, prefix: str = "") -> dict[str, str]:
 
 
 @contextlib.contextmanager
-def _first_use_lock(uri: str):
-    """Hold a lock beside an SQLite store during the block: the first process to open it creates its
-    tables, and MLflow does not guard against two doing so at once. Other stores need none."""
-    if not uri.startswith("sqlite:///"):
-        yield
-        return
-    with open(f"{uri[len('sqlite:///') :]}.lock", "a") as f:
+def store_lock(uri: str):
+    """Hold a lock of this machine's processes on the tracking store during the block: beside an SQLite store,
+    whose tables the first process to open it creates (MLflow does not guard against two doing so at once), and
+    for any store while a run's workers look up or create the parent run of their one execution."""
+    if uri.startswith("sqlite:///"):
+        path = Path(f"{uri[len('sqlite:///') :]}.lock")
+    else:  # a server: the workers side by side are on this machine
+        path = Path(tempfile.gettempdir()) / f"stbeamsnet-mlflow-{hashlib.sha256(uri.encode()).hexdigest()[:16]}.lock"
+    with open(path, "a") as f:
         fcntl.flock(f, fcntl.LOCK_EX)  # released by the kernel if the process dies
         try:
             yield
@@ -201,7 +204,7 @@ def client(uri: str | None = None):
     from mlflow.tracking import MlflowClient
 
     uri = tracking_uri(uri)
-    with _first_use_lock(uri):
+    with store_lock(uri):
         mlflow_client = MlflowClient(tracking_uri=uri)
         mlflow_client.search_experiments(max_results=1)
     return mlflow_client

@@ -1,7 +1,10 @@
 """A train entry (fold x seed): what it reads of the test mission, and what its outputs hold."""
 
+import json
+
 import numpy as np
 import pandas as pd
+import pytest
 import torch
 
 from stbeamsnet.data.beams import NoiseConfig
@@ -9,6 +12,7 @@ from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows, 
 from stbeamsnet.data.samples import concat
 from stbeamsnet.data.split import fit_stats, fold_samples, make_folds
 from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, run_fold
+from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.training import TrainConfig
 from tables import mission_table
@@ -32,8 +36,11 @@ def make_samples() -> dict:
     return concat(parts)
 
 
-def train_entries(samples: dict, folder, seeds=(1, 2), draws: int = 3) -> dict[int, FoldOutputs]:
-    """Train fold M1 once per seed (fresh noise every epoch) and score it under `draws` noise draws."""
+def train_entries(
+    samples: dict, folder, seeds=(1, 2), draws: int = 3, validation: bool = False
+) -> dict[int, FoldOutputs]:
+    """Train fold M1 once per seed (fresh noise every epoch) and score it under `draws` noise draws; with
+    `validation`, also write the validation missions' scores."""
     fold = make_folds(MISSIONS, ["M1"], 1)[0]
     train, _, _ = fold_samples(samples, fold, "all")
     stats = fit_stats(train["imu"], train["target"])
@@ -52,7 +59,9 @@ def train_entries(samples: dict, folder, seeds=(1, 2), draws: int = 3) -> dict[i
             imu_len=2 * WINDOW,
         )
         outputs = FoldOutputs.under(folder, _Paths, "M1", seed)
-        outputs = FoldOutputs(outputs.model_dir, outputs.forecasts, outputs.metrics, horizon=None)
+        outputs = FoldOutputs(
+            outputs.model_dir, outputs.forecasts, outputs.metrics, None, outputs.validation if validation else None
+        )
         run_fold(samples, run, stats, outputs, track=None, progress=False)
         out[seed] = outputs
     return out
@@ -94,3 +103,23 @@ def test_every_draw_is_scored_and_draw_0_is_the_datasets_own(tmp_path):
     # Other draws measure the same clean vectors anew: MA moves, the truth does not.
     assert not np.allclose(table[table["draw"] == 1]["ma_vx"], draw0["ma_vx"])
     np.testing.assert_array_equal(table[table["draw"] == 2]["vx_true"].to_numpy(), draw0["vx_true"].to_numpy())
+
+
+def test_the_validation_scores_read_the_validation_mission_alone(tmp_path):
+    clean = make_samples()
+    poisoned = {k: v.copy() for k, v in clean.items()}
+    poisoned["target"][poisoned["mission"] == "M1"] += 1.0  # the test mission: scored, never a validation figure
+    a = train_entries(clean, tmp_path / "a", seeds=(1,), validation=True)[1]
+    b = train_entries(poisoned, tmp_path / "b", seeds=(1,), validation=True)[1]
+    scores = json.loads(a.validation.read_text())
+    assert a.validation.read_text() == b.validation.read_text()
+    assert pd.read_csv(a.forecasts)["vx_true"].iloc[0] != pd.read_csv(b.forecasts)["vx_true"].iloc[0]
+    fold = make_folds(MISSIONS, ["M1"], 1)[0]
+    _, val, _ = fold_samples(clean, fold, "all")
+    assert scores["missions"] == list(fold.val)
+    ma = speed_metrics(val["target"], val["dvl_past"].mean(axis=1))["rmse"]
+    assert scores["rmse_mps"]["ma"] == pytest.approx(ma, rel=1e-12)
+    curves = scores["horizon"]["rmse_mps"]
+    assert set(curves) >= {"st_beamsnet", "ma", "oracle"} and scores["horizon"]["outages"] >= 1
+    assert all(len(c) == len(scores["horizon"]["steps"]) == 30 for c in curves.values())
+    assert curves["ma"][-1] > curves["ma"][0]  # a forecast held through the outage drifts from the truth

@@ -14,11 +14,12 @@ from stbeamsnet.errors import InputError
 from stbeamsnet.evaluation.baselines import BASELINES
 from stbeamsnet.evaluation.evaluate import evaluate_horizon
 from stbeamsnet.evaluation.forecasts import horizon_table, method_forecasts
-from stbeamsnet.evaluation.horizon import horizon_metrics, long_outages, oracle, outage_steps, recursive_forecast
+from stbeamsnet.evaluation.horizon import horizon_metrics, long_outages, oracle
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.reckoning import residual_stats
 from stbeamsnet.model.training import ForecastModule, forecast
 from stbeamsnet.names import ORACLE
+from stbeamsnet.recursion import outage_steps, recursive_forecast
 from tables import mission_table
 
 WHITE = DatasetConfig(noise=NoiseConfig(scale_factor=0, bias_mps=0))  # white noise alone: averages as 1/sqrt(n)

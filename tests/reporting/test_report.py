@@ -1,3 +1,4 @@
+import copy
 import json
 import math
 import os
@@ -13,7 +14,9 @@ import yaml
 
 from stbeamsnet.errors import InputError
 from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate
+from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import write_json
+from stbeamsnet.reporting import verdict as verdict_report
 from stbeamsnet.reporting.inputs import ReportPaths, read_inputs, read_truth
 from stbeamsnet.reporting.numbers import PAPER_TABLE2, fmt, gain, methods
 from stbeamsnet.reporting.report import write_report
@@ -416,6 +419,19 @@ def test_data_section_counts_the_masked_dvl_epochs_per_mission(tmp_path):
     ]
 
 
+def test_the_opening_quotes_the_mean_over_missions_and_says_these_folds_shaped_the_configuration(report):
+    _, _, metrics, md = report
+    a = metrics["verdict"]["overall"]["st_beamsnet"]["across_missions"]
+    low, high = a["t_ci"]
+    opening = md.splitlines()[2:5]
+    assert "the folds that shaped the configuration" in opening[0] and "make holdout" in opening[0]
+    bold = next(line for line in opening if line.startswith("**On the mean test mission"))
+    assert bold.startswith(
+        f"**On the mean test mission ST-BeamsNet is {a['mean_pct']:.1f} % better than MA (95 % t-interval over the "
+        f"2 missions {low:.1f} .. {high:.1f}); pooled, RMSE"
+    )
+
+
 def test_headline_names_the_missions_that_are_no_test_fold(report, tmp_path):
     assert report[3].splitlines()[2].startswith("2 leave-one-mission-out folds, 28 outage epochs scored")
     root = make_inputs(tmp_path)
@@ -550,3 +566,50 @@ def test_how_sure_section_gives_every_method_its_cis_and_p_values_from_metrics_j
     low, high = ens["vs_ma_ci"]
     assert f"better than MA (95 % CI {low:.1f} .. {high:.1f})" in md.split("## ")[0]
     assert paths.improvement_figure.exists() and "](figures/fold_improvement.png)" in md
+
+
+def test_verdict_judges_every_method_but_ma_across_missions_from_its_per_fold_gains(report):
+    _, _, metrics, _ = report
+    verdict = metrics["verdict"]
+    assert "across_missions" not in verdict["overall"]["ma"]
+    assert verdict["settings"]["dm_units"] == "outage epochs, within missions"
+    for m in ("st_beamsnet", "st_beamsnet_ens", "last", "oracle"):
+        gains = np.array([verdict["folds"][f][m]["vs_ma_pct"] for f in FOLDS])
+        a = verdict["overall"][m]["across_missions"]
+        assert a == across_missions(gains, SCORING.bootstrap, np.random.default_rng(0))  # exact: rng unused
+        assert (a["missions"], a["better"]) == (2, int(np.sum(gains > 0)))
+        # the mean of the missions' gains, not the pooled gain, which weighs the missions by their errors
+        assert a["mean_pct"] == pytest.approx(gains.mean())
+        assert abs(a["mean_pct"] - verdict["overall"][m]["vs_ma_pct"]) > 0.1
+
+
+def test_headline_quotes_the_across_mission_figures_first_and_labels_the_dm_within_missions(report):
+    _, _, metrics, md = report
+    a = metrics["verdict"]["overall"]["st_beamsnet"]["across_missions"]
+    low, high = a["t_ci"]
+    line = next(line for line in md.split("## ")[0].splitlines() if line.startswith("**ST-BeamsNet:"))
+    across = (
+        f"{a['mean_pct']:.1f} % better than MA on average over 2 test missions (95 % t-interval {low:.1f} .. "
+        f"{high:.1f}, sign-flip p {a['sign_flip_p']:.3f}), better than MA on {a['better']} of 2 missions."
+    )
+    assert line.index(across) < line.index("RMSE") < line.index("Diebold-Mariano p within missions")
+    pooled = {r["method"]: r for r in md_tables(md)["How sure is this"][0]}
+    row = pooled["ST-BeamsNet"]
+    assert row["vs MA across missions 95 % t-interval"] == f"{low:.1f} .. {high:.1f}"
+    assert row["sign-flip p across missions"] == "0.500" and pooled["MA"]["sign-flip p across missions"] == ""
+    assert "DM p within missions" in row
+
+
+def test_a_metrics_json_without_across_mission_figures_keeps_the_pooled_lines(report):
+    _, _, metrics, _ = report
+    old = copy.deepcopy(metrics)
+    for v in old["verdict"]["overall"].values():
+        v.pop("across_missions", None)
+    line = verdict_report.headline(old)[0].text
+    v = old["verdict"]["overall"]["st_beamsnet"]
+    assert line.startswith(f"**ST-BeamsNet: RMSE {v['rmse']:.4f} m/s") and "t-interval" not in line
+    assert "Diebold-Mariano p within missions" in line
+    pooled = next(b for b in verdict_report.section(old, None) if b.kind == "table")
+    row = dict(zip(pooled.header, pooled.rows[0]))
+    assert row["method"] == "ST-BeamsNet" and row["vs MA across missions 95 % t-interval"] == ""
+    assert row["RMSE [m/s]"] == f"{v['rmse']:.4f}"

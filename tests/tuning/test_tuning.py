@@ -263,9 +263,9 @@ def test_every_training_setting_that_decides_a_trial_is_in_the_study_name():
     objective, _ = make_objective(make_samples())
     tune = TuneConfig(space=replace(SPACE, lr=None))
     name = study_name(tune, objective)
-    # Which fold, seeds, exports and threads a process runs, whether it resumes, and the epochs (tune.max_epochs
-    # sets those) decide no trial.
-    free = {"fold", "seeds", "seed", "export", "setup", "threads", "resume", "max_epochs"}
+    # Which fold, seeds, exports, threads and jobs side by side a process runs, whether it resumes, and the epochs
+    # (tune.max_epochs sets those) decide no trial.
+    free = {"fold", "seeds", "seed", "export", "setup", "threads", "jobs", "resume", "max_epochs"}
     other = {"target": "velocity", "optimizer": "adam", "schedule": "cosine"}
     for f in fields(TrainConfig):
         if f.name in free:
@@ -585,7 +585,7 @@ def test_stage_writes_its_outputs_scores_once_and_leaves_conf_alone(study_dir):
     assert summary["heldout"]["ma"] == configured["ma"]
     assert summary["heldout"]["configured"] == configured["st_beamsnet"]
     assert math.isfinite(summary["heldout"]["tuned"]["rmse"])
-    assert (study_dir / "models" / "tuned" / "best.ckpt").exists() and (study_dir / "tuning" / "study.db").exists()
+    assert (study_dir / "tuning" / "model" / "best.ckpt").exists() and (study_dir / "tuning" / "study.db").exists()
     for figure in ("tuning_history.png", "tuning_importance.png"):
         assert (study_dir / "figures" / figure).read_bytes()[:4] == b"\x89PNG"
     assert len(children(study_dir)) == 3

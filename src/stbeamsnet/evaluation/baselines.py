@@ -14,7 +14,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-Forecaster = Callable[[dict[str, np.ndarray]], np.ndarray]
+from stbeamsnet.recursion import Forecaster
+
 BASELINES: dict[str, Forecaster] = {}
 
 

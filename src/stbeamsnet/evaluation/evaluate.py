@@ -4,11 +4,13 @@ Each train stage writes one fold x seed: its network's forecasts and the baselin
 draw. Here the seeds of a fold are put side by side: the ensemble is the mean of their forecasts, and a
 network's metrics pool its seeds' rows (all draws). The paper's protocol, draw 0 of the first seed,
 stays reported as such. Every method gets a cluster-bootstrap CI of its pooled RMSE and of its
-improvement over MA, and a Diebold-Mariano test against MA (evaluation.uncertainty).
+improvement over MA, a Diebold-Mariano test against MA within missions (evaluation.uncertainty), and
+statistics whose units are the missions, one improvement over MA each (evaluation.missions).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +22,7 @@ from stbeamsnet.evaluation import uncertainty
 from stbeamsnet.evaluation.forecasts import table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.evaluation.metrics import speed_errors, speed_metrics
+from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import atomic_dir, write_json
 from stbeamsnet.names import ENSEMBLE, MA, MODEL, ORACLE, PAPER, columns, methods_of, true_columns
 
@@ -131,7 +134,8 @@ def judge(
 
 
 def verdict(folds: dict[str, Forecasts], methods: list[str], cfg: EvaluateConfig, seed: int) -> dict:
-    """Return, pooled over the missions and per fold, every method's `judge`ment and each seed's pooled RMSE.
+    """Return, pooled over the missions and per fold, every method's `judge`ment and each seed's pooled RMSE,
+    and, but for MA's, the statistics across missions of its per-fold improvements over MA.
 
     Pooled, a cluster is a mission; within a fold, a block of `cfg.block_epochs` consecutive outage epochs
     (the same block in every noise draw).
@@ -153,6 +157,11 @@ def verdict(folds: dict[str, Forecasts], methods: list[str], cfg: EvaluateConfig
     )
     for m in methods:
         overall[m]["per_seed_rmse"] = np.sqrt(stacked[m].mean(axis=1)).tolist()
+    # Its own generator, so that the draws above stay what they were before these statistics existed.
+    flips = np.random.default_rng([seed, 3])
+    for m in [m for m in methods if m != MA]:
+        gains = np.array([per_fold[f][m]["vs_ma_pct"] for f in folds])
+        overall[m]["across_missions"] = across_missions(gains, cfg.bootstrap, flips)
     settings = {
         "ci_level": uncertainty.CI_LEVEL,
         "bootstrap": cfg.bootstrap,
@@ -160,6 +169,8 @@ def verdict(folds: dict[str, Forecasts], methods: list[str], cfg: EvaluateConfig
         "block_epochs": cfg.block_epochs,
         "folds": list(folds),
         "clusters": "missions (pooled), blocks of outage epochs (per fold); a network's seeds on top",
+        "dm_units": "outage epochs, within missions",
+        "across_missions_units": "test missions, one improvement over MA each",
     }
     return {"overall": overall, "folds": per_fold, "settings": settings}
 
@@ -192,6 +203,37 @@ def evaluate(
             t.to_csv(tmp / f"{f}.csv", index=False, float_format="%.6f")
     write_json(metrics_path, metrics)
     return metrics
+
+
+def validation_summary(folder: Path, folds: list[str], seeds: list[int], paper_seeds: list[int]) -> dict:
+    """Return the validation missions' scores, what chooses between configurations: per network and MA, the mean
+    one-epoch speed RMSE [m/s] over its folds and seeds, and the speed RMSE per step of their long outages (the
+    root of the mean square over the folds' and seeds' values)."""
+    runs = [(f"seed{s}", MODEL) for s in seeds] + [(f"paper_seed{s}", PAPER) for s in paper_seeds]
+    one, long, steps, missions = {}, {}, [], set()
+    for fold in folds:
+        for name, network in runs:
+            path = Path(folder) / fold / f"{name}.validation.json"
+            if not path.exists():
+                raise InputError(f"{path}: missing; run the train stage (dvc repro) for fold {fold}")
+            scores = json.loads(path.read_text())
+            missions |= set(scores["missions"])
+            steps = scores["horizon"]["steps"]
+            for method, value in scores["rmse_mps"].items():
+                if method != MA or network == MODEL:  # MA once per fold and seed, beside the configured model
+                    one.setdefault(method, []).append(value)
+            for method, curve in scores["horizon"]["rmse_mps"].items():
+                if method in (network, MA) and (method != MA or network == MODEL):
+                    long.setdefault(method, []).append(np.square(curve))
+    return {
+        "missions": sorted(missions),
+        "steps": steps,
+        "methods": {
+            m: {"rmse_mps": float(np.mean(one[m])), "horizon_rmse_mps": np.sqrt(np.mean(long[m], axis=0)).tolist()}
+            for m in one
+            if m in long
+        },
+    }
 
 
 def horizon_file(folder: Path, fold: str, seed: int, setup: str = "configured") -> Path:

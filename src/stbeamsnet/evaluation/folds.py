@@ -35,7 +35,7 @@ from stbeamsnet.io import atomic_file, write_json
 from stbeamsnet.model.export import export_onnx, export_torchscript, input_ranges
 from stbeamsnet.model.network import ModelConfig, check_config, raw_channels
 from stbeamsnet.model.training import TrainConfig, fit, forecast
-from stbeamsnet.names import MODEL
+from stbeamsnet.names import MA, MODEL
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,7 @@ class FoldOutputs:
     forecasts: Path  # every method's forecasts of the test outages under every noise draw
     metrics: Path  # their metrics (this seed, all draws)
     horizon: Path | None = None  # forecasts of the test mission under long outages, every draw
+    validation: Path | None = None  # the validation missions' scores, one-epoch and long outages: what chooses
 
     @classmethod
     def under(cls, root: Path, paths, fold: str, seed: int, setup: str = "configured") -> FoldOutputs:
@@ -54,6 +55,7 @@ class FoldOutputs:
             forecasts=root / paths.forecasts / fold / f"{name}.csv",
             metrics=root / paths.fold_metrics / fold / f"{name}.json",
             horizon=root / paths.horizon / fold / f"{name}.csv",
+            validation=root / paths.fold_metrics / fold / f"{name}.validation.json",
         )
 
 
@@ -120,7 +122,8 @@ def run_fold(
         mlflow_client = tracking.client(track.uri)
         exp_id = tracking.experiment_id(mlflow_client, track.experiment)
         entry = f"{fold.name}/{run.method}/{run.seed}"
-        parent = tracking.parent_run(mlflow_client, exp_id, track.params, entry, track.parent_name)
+        with tracking.store_lock(tracking.tracking_uri(track.uri)):  # the fold's runs side by side: one parent
+            parent = tracking.parent_run(mlflow_client, exp_id, track.params, entry, track.parent_name)
         params = {
             **track.params,
             "fold": fold.name,
@@ -168,6 +171,8 @@ def run_fold(
             curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
         val_v = forecast(module, val_s["imu"], val_s["dvl_past"])
         checks = {"val.rmse_mps": speed_metrics(val_s["target"], val_v)["rmse"]}  # picks the best version
+        if outputs.validation is not None:
+            write_json(outputs.validation, validation_scores(module, samples, run, val_s, checks["val.rmse_mps"]))
         onnx_path = None
         if run.export:
             meta = {"fold": fold.name, "fit_missions": list(fold.fit), "seed": run.seed, "method": run.method}
@@ -200,6 +205,24 @@ def run_fold(
             register_model(mlflow_client, track, run_id, run, onnx_path, board, checks["val.rmse_mps"])
         mlflow_client.set_terminated(run_id)
     return metrics
+
+
+def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, rmse_mps: float) -> dict:
+    """Return the validation missions' scores that choose between configurations: the network's and MA's speed
+    RMSE [m/s] at every validation epoch, and every method's speed RMSE per step of their long outages."""
+    missions = np.isin(samples["mission"], run.fold.val)
+    long = newest_imu(select(samples, missions), run.imu_len)
+    table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method)
+    curves = horizon_metrics(table, nav_frame=False)
+    return {
+        "missions": list(run.fold.val),
+        "rmse_mps": {run.method: rmse_mps, MA: speed_metrics(val_s["target"], val_s["dvl_past"].mean(axis=1))["rmse"]},
+        "horizon": {
+            "steps": curves["steps"],
+            "outages": curves["outages"],
+            "rmse_mps": {m: v["rmse"] for m, v in curves["methods"].items()},
+        },
+    }
 
 
 def export_checks(module, onnx_path: Path, test: dict) -> dict[str, float]:

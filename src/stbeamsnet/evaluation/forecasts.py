@@ -16,9 +16,10 @@ import pandas as pd
 from stbeamsnet.data.beams import NoiseConfig, redraw_past
 from stbeamsnet.data.dataset import draw_rng
 from stbeamsnet.evaluation.baselines import BASELINES, Forecaster
-from stbeamsnet.evaluation.horizon import long_outages, oracle, outage_steps, recursive_forecast
+from stbeamsnet.evaluation.horizon import long_outages, oracle
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.names import MODEL, ORACLE, columns, methods_of, true_columns
+from stbeamsnet.recursion import outage_steps, recursive_forecast
 
 
 def network(module) -> Forecaster:
@@ -61,11 +62,23 @@ def noise_draws(test: dict, noise: NoiseConfig, draws: int, seed: int) -> list[d
     return out
 
 
+def stacked(drawn: list[dict], step: np.ndarray) -> tuple[dict, np.ndarray]:
+    """Return the draws' samples one after the other, and each row's outage step.
+
+    Forecast as one set of samples, every step of every draw is one batch: an outage's rows stay consecutive,
+    and a recursion reads only its own outage's rows. The network then runs once per step instead of once per
+    step and draw, on a few rows each time (the horizon's forecasts took 1.8 s of a run that way).
+    """
+    return {k: np.concatenate([d[k] for d in drawn]) for k in drawn[0]}, np.tile(step, len(drawn))
+
+
 def draw_predictions(module, test: dict, noise: NoiseConfig, draws: int, seed: int, name: str = MODEL) -> pd.DataFrame:
     """Return the predictions table of every method under each noise draw, one after the other, with a draw column."""
     drawn = noise_draws(test, noise, draws, seed)
-    tables = [predictions_table(t, method_forecasts(module, t, name=name), draw=d) for d, t in enumerate(drawn)]
-    return pd.concat(tables, ignore_index=True)
+    every, step = stacked(drawn, outage_steps(test["mission"], test["epoch"]))
+    table = predictions_table(every, method_forecasts(module, every, step, name=name))
+    table.insert(2, "draw", np.repeat(np.arange(len(drawn)), len(test["t_s"])))
+    return table
 
 
 def predictions_table(test: dict, forecasts: dict[str, np.ndarray], draw: int | None = None) -> pd.DataFrame:
@@ -94,25 +107,24 @@ def horizon_table(
     Between draws only the n vectors measured before each outage differ: the recursion never reads the rest.
     """
     outages = long_outages(mission_samples, max_s)
-    roll, pitch, yaw = outages["attitude"].T
-    tables = []
-    for d, drawn in enumerate(noise_draws(outages, noise, draws, seed) if draws > 1 else [outages]):
-        forecasts = predictions_table(drawn, method_forecasts(module, drawn, outages["step"], name))
-        front = pd.DataFrame(
-            {
-                "mission": outages["mission"],
-                "outage": outages["outage"],
-                "draw": np.full(len(roll), d),
-                "step": outages["step"] + 1,
-                "t_s": outages["t_s"],
-                "dt_s": outages["dt_s"],
-                "gt_roll": roll,
-                "gt_pitch": pitch,
-                "gt_yaw": yaw,
-            }
-        )
-        tables.append(pd.concat([front, forecasts.drop(columns=["mission", "t_s"])], axis=1))
-    return pd.concat(tables, ignore_index=True)
+    drawn = noise_draws(outages, noise, draws, seed) if draws > 1 else [outages]
+    every, step = stacked(drawn, outages["step"])
+    forecasts = predictions_table(every, method_forecasts(module, every, step, name))
+    roll, pitch, yaw = every["attitude"].T
+    front = pd.DataFrame(
+        {
+            "mission": every["mission"],
+            "outage": every["outage"],
+            "draw": np.repeat(np.arange(len(drawn)), len(outages["step"])),
+            "step": step + 1,
+            "t_s": every["t_s"],
+            "dt_s": every["dt_s"],
+            "gt_roll": roll,
+            "gt_pitch": pitch,
+            "gt_yaw": yaw,
+        }
+    )
+    return pd.concat([front, forecasts.drop(columns=["mission", "t_s"])], axis=1)
 
 
 def table_metrics(table: pd.DataFrame) -> dict[str, dict]:

@@ -24,9 +24,9 @@ import numpy as np
 import pandas as pd
 
 from stbeamsnet.errors import ConfigError
-from stbeamsnet.evaluation.baselines import Forecaster
 from stbeamsnet.frames import rotation_nb
 from stbeamsnet.names import columns, methods_of, true_columns
+from stbeamsnet.recursion import Forecaster, outage_steps
 
 
 @dataclass(frozen=True)
@@ -38,38 +38,6 @@ def check_horizon(cfg: HorizonConfig) -> None:
     """Raise ConfigError when the horizon evaluation has no step to score."""
     if cfg.max_s < 1:
         raise ConfigError(f"horizon.max_s must be >= 1, got {cfg.max_s}")
-
-
-def outage_steps(mission: np.ndarray, epoch: np.ndarray) -> np.ndarray:
-    """Return each sample's step in its run of consecutive epochs of one mission (0 at the run's first)."""
-    n = len(epoch)
-    starts = np.ones(n, dtype=bool)
-    starts[1:] = (np.asarray(mission)[1:] != np.asarray(mission)[:-1]) | (np.diff(epoch) != 1)
-    first = np.maximum.accumulate(np.where(starts, np.arange(n), 0))
-    return np.arange(n) - first
-
-
-def recursive_forecast(forecaster: Forecaster, imu: np.ndarray, dvl_past: np.ndarray, step: np.ndarray) -> np.ndarray:
-    """Return forecasts (N, 3): step 0 from its own past vectors, step j > 0 from step j-1's shifted by its forecast.
-
-    A sample at step j > 0 must follow the sample at step j-1 of its outage; its own dvl_past (measured
-    vectors the outage removed) is never read. The forecaster gets each step's rows as a batch.
-    """
-    return recursion(forecaster, imu, dvl_past, step)[0]
-
-
-def recursion(
-    forecaster: Forecaster, imu: np.ndarray, dvl_past: np.ndarray, step: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Return recursive_forecast's forecasts (N, 3) and the past vectors (N, n, 3) each one was made from."""
-    history = np.array(dvl_past, dtype=np.float64)  # a copy: the recursion overwrites it
-    out = np.zeros((len(step), 3))
-    for j in range(int(step.max()) + 1 if len(step) else 0):
-        rows = np.flatnonzero(step == j)
-        if j > 0:
-            history[rows] = np.concatenate([history[rows - 1, 1:], out[rows - 1, None]], axis=1)
-        out[rows] = forecaster({"imu": imu[rows], "dvl_past": history[rows], "row": rows})
-    return out, history
 
 
 def oracle(samples: dict[str, np.ndarray], step: np.ndarray) -> Forecaster:

@@ -12,7 +12,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler, TensorDataset
 
 from stbeamsnet.data.beams import NoiseConfig, redraw_past
-from stbeamsnet.evaluation.horizon import outage_steps, recursion
+from stbeamsnet.recursion import outage_steps, recursion
 
 
 def _tensors(samples: dict[str, np.ndarray]) -> TensorDataset:

@@ -6,14 +6,11 @@ with respect to the moving average of its n past vectors, normalised by that res
 fit missions (`target: residual`); the paper does not say what it regresses, and the residual keeps
 the loss on the scale of what is actually unknown (see README, "Choices the paper leaves open").
 `target: ridge` also takes off that residual a ridge regression on the network's own inputs (the interval means
-of every IMU channel and the past vectors), solved in closed form on the fit samples before the first step, so
-that in its few epochs the network learns what a linear model misses rather than first relearning the linear
-part. A linear model extrapolates without bound, though: on the one real mission whose motions the others do not
-cover it raised the error from 0.103 to 0.132 m/s (one seed), so it is an option, not the configured target
-(docs/verdict.md, "A linear part in closed form").
+of every IMU channel and the past vectors), solved in closed form on the fit samples before the first step; a
+linear model extrapolates without bound, so it is an option, not the configured target (docs/verdict.md, "A linear
+part in closed form").
 `target: propagated` takes the residual from the past vectors dead-reckoned to t_k instead of their mean, each
-carried by the levelled acceleration less the transport term omega x v (reckoning.py): the network learns what the
-physics misses, and where what it learned does not carry to a mission the physics still does (docs/verdict.md, "Dead
+carried by the levelled acceleration less the transport term omega x v (reckoning.py; docs/verdict.md, "Dead
 reckoning from the past vectors"). `target: blended`, the configured one, takes it from the share of the way from
 their mean to the carried vectors that least squares on the fit samples chooses.
 """
@@ -22,9 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import warnings
-import zipfile
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -37,11 +32,11 @@ from stbeamsnet.data.samples import concat, mirrored
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
 from stbeamsnet.model.batches import FreshNoise, WindowsDataModule
+from stbeamsnet.model.checkpoints import forget_other_runs, intact
 from stbeamsnet.model.network import ModelConfig, STBeamsNet, input_channels, n_input_channels, raw_channels
 from stbeamsnet.model.reckoning import CARRIED, blended, carried, carry_weights, reference_stats
 
-# Lightning's advice that does not apply here: the fingerprint lives beside the checkpoints, and
-# a few hundred samples make few batches.
+# Lightning's advice that does not apply here: the fingerprint lives beside the checkpoints, few samples, few batches.
 warnings.filterwarnings("ignore", message=r".*exists and is not empty.*")
 warnings.filterwarnings("ignore", message=r".*smaller than the logging interval.*")
 warnings.filterwarnings("ignore", message=r".*LeafSpec.*")
@@ -51,12 +46,12 @@ warnings.filterwarnings("ignore", message=r".*LeafSpec.*")
 # same last bits; benchmarks/speed.py measures the step faster with it. Part of every run's fingerprint.
 FUSED = True
 
-
 OPTIMIZERS = ("adam", "adamw")
 SCHEDULES = ("constant", "onecycle", "cosine")
 # Which seeds write model.ts and model.onnx and register the MLflow model. The ONNX export alone took
 # 5.5 to 7.5 s of a 25 s entry; one onboard model per fold is what a vehicle or a server takes.
 EXPORTS = ("first", "every", "none")
+SETUPS = ("configured", "paper", "both")
 
 
 @dataclass(frozen=True)
@@ -65,12 +60,13 @@ class TrainConfig:
     seeds: tuple[int, ...] = (42, 43, 44)  # one model per seed; their mean forecast is the ensemble
     seed: int | None = None  # the one seed of seeds this process trains (a DVC entry's); None: every seed
     export: str = "first"  # which seeds export the onboard model: first | every | none
-    setup: str = "configured"  # configured: model.* and train.*; paper: paper_setup.* (the paper's row)
+    setup: str = "configured"  # configured: model.* and train.*; paper: paper_setup.* (the paper's row); both
     lr: float = 1e-3  # peak learning rate
     batch_size: int = 64
     max_epochs: int = 5
     patience: int = 5  # epochs without a better validation loss before stopping
-    threads: int = 2  # torch intra-op threads (CPU)
+    threads: int = 1  # torch intra-op threads (CPU) of each training run
+    jobs: int = 2  # training runs of one process side by side (evaluation/entries.py)
     resume: bool = True  # continue an interrupted fold from its last checkpoint
     target: str = "blended"  # propagated: v - the past vectors carried to t_k (reckoning.py), normalised;
     # blended: the share of the way from MA(past) to them that fits the fit samples; residual: v - MA(past); ridge:
@@ -94,15 +90,15 @@ def check_train(cfg: TrainConfig) -> None:
         raise ConfigError(f"train.optimizer must be one of {', '.join(OPTIMIZERS)}, got {cfg.optimizer!r}")
     if cfg.schedule not in SCHEDULES:
         raise ConfigError(f"train.schedule must be one of {', '.join(SCHEDULES)}, got {cfg.schedule!r}")
-    if cfg.setup not in ("configured", "paper"):
-        raise ConfigError(f"train.setup must be 'configured' or 'paper', got {cfg.setup!r}")
+    if cfg.setup not in SETUPS:
+        raise ConfigError(f"train.setup must be one of {', '.join(SETUPS)}, got {cfg.setup!r}")
     if not cfg.seeds or len(set(cfg.seeds)) != len(cfg.seeds):
         raise ConfigError(f"train.seeds must be a list of distinct seeds, got {list(cfg.seeds)}")
     if cfg.seed is not None and cfg.seed not in cfg.seeds:
         raise ConfigError(f"train.seed must be one of the seeds ({list(cfg.seeds)}), got {cfg.seed}")
     if cfg.export not in EXPORTS:
         raise ConfigError(f"train.export must be one of {', '.join(EXPORTS)}, got {cfg.export!r}")
-    for key in ("batch_size", "max_epochs", "patience", "threads", "imu_intervals", "val_draws", "rollout_s"):
+    for key in ("batch_size", "max_epochs", "patience", "threads", "jobs", "imu_intervals", "val_draws", "rollout_s"):
         if getattr(cfg, key) < 1:
             raise ConfigError(f"train.{key} must be >= 1, got {getattr(cfg, key)}")
     if not 0 <= cfg.ema_decay < 1:
@@ -154,6 +150,17 @@ def ridge_features(imu: torch.Tensor, dvl: torch.Tensor, intervals: int) -> torc
     interval of the window (the increments a DVL-rate filter integrates), then the past vectors."""
     B, L, C = imu.shape
     return torch.cat([imu.reshape(B, intervals, L // intervals, C).mean(dim=2).flatten(1), dvl.flatten(1)], dim=1)
+
+
+class StepEMA(L.pytorch.callbacks.WeightAveraging):
+    """The weights' exponential moving average, updated every step in one foreach kernel (AveragedModel's
+    multi_avg_fn); Lightning's EMAWeightAveraging loops over the tensors in Python, 1.6 s of a 30 s run."""
+
+    def __init__(self, decay: float):
+        super().__init__(use_buffers=True, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(decay))
+
+    def should_update(self, step_idx: int | None = None, epoch_idx: int | None = None) -> bool:
+        return step_idx is not None
 
 
 class ForecastModule(L.LightningModule):
@@ -334,12 +341,12 @@ def fit(
     redraws = noise if cfg.fresh_noise else None
     all_callbacks = [stop, *([FreshNoise()] if redraws is not None or cfg.rollout > 0 else []), *callbacks]
     if cfg.ema_decay > 0:  # the average of the last steps' weights: less of one seed's luck in the kept model
-        all_callbacks.append(L.pytorch.callbacks.EMAWeightAveraging(decay=cfg.ema_decay))
+        all_callbacks.append(StepEMA(cfg.ema_decay))
     resume_from = None
     if ckpt_dir is not None:
         ckpt_dir = Path(ckpt_dir)
         key = fingerprint(train, val, model, cfg, seed, redraws)
-        _forget_other_runs(ckpt_dir, key)
+        forget_other_runs(ckpt_dir, key)
         best = L.pytorch.callbacks.ModelCheckpoint(
             dirpath=ckpt_dir,
             filename="best",
@@ -349,7 +356,7 @@ def fit(
             enable_version_counter=False,
         )
         all_callbacks.append(best)
-        if cfg.resume and (ckpt_dir / "last.ckpt").exists() and _intact(ckpt_dir, key):
+        if cfg.resume and (ckpt_dir / "last.ckpt").exists() and intact(ckpt_dir, key):
             resume_from = str(ckpt_dir / "last.ckpt")
     trainer = L.Trainer(
         max_epochs=max_epochs or cfg.max_epochs,
@@ -377,7 +384,7 @@ def fingerprint(
     """Return a hash of everything that determines a training run (not threads, resume, fold, seed list or setup)."""
     run = [
         asdict(model),
-        asdict(replace(cfg, threads=0, resume=False, fold="", seeds=(), setup="")),
+        asdict(replace(cfg, threads=0, jobs=0, resume=False, fold="", seeds=(), setup="")),
         seed,
         FUSED,
         digest(train),
@@ -385,40 +392,6 @@ def fingerprint(
         asdict(noise) if noise is not None else None,
     ]
     return hashlib.sha256(json.dumps(run, sort_keys=True).encode()).hexdigest()
-
-
-def _forget_other_runs(ckpt_dir: Path, key: str) -> None:
-    """Empty `ckpt_dir` unless its checkpoints belong to the run identified by `key`."""
-    stamp = ckpt_dir / "fingerprint.txt"
-    if stamp.exists() and stamp.read_text().strip() == key:
-        return
-    shutil.rmtree(ckpt_dir, ignore_errors=True)
-    ckpt_dir.mkdir(parents=True)
-    stamp.write_text(key + "\n")
-
-
-def _intact(ckpt_dir: Path, key: str) -> bool:
-    """Return whether the checkpoints in `ckpt_dir` are whole; if one is not, warn and empty the folder.
-
-    Lightning writes a checkpoint in place, so a kill during the write leaves it cut short, and resuming
-    from it would crash the stage. A torch checkpoint is a zip archive: a cut one has no central
-    directory, a damaged one fails its CRCs. The fold then restarts from scratch.
-    """
-    for path in (ckpt_dir / "last.ckpt", ckpt_dir / "best.ckpt"):
-        if not path.exists():
-            continue
-        try:
-            with zipfile.ZipFile(path) as archive:
-                damaged = archive.testzip()
-        except (zipfile.BadZipFile, OSError, EOFError) as err:
-            damaged = str(err)
-        if damaged is not None:
-            warnings.warn(f"{path}: unreadable checkpoint ({damaged}); the fold restarts from scratch", stacklevel=2)
-            shutil.rmtree(ckpt_dir, ignore_errors=True)
-            ckpt_dir.mkdir(parents=True)
-            (ckpt_dir / "fingerprint.txt").write_text(key + "\n")
-            return False
-    return True
 
 
 def load_module(path: Path) -> ForecastModule:

@@ -101,18 +101,29 @@ def headline(metrics: dict, predictions: dict[str, pd.DataFrame], missions: Sequ
     lines = [
         f"{len(predictions)} leave-one-mission-out folds{trains}, {len(table_)} outage epochs scored, "
         f"mean true speed at them {fmt(float(np.mean(speed(table_, 'true'))), 3)} m/s "
-        f"(the paper's test mission: {PAPER_MEAN_SPEED_MPS} m/s)."
+        f"(the paper's test mission: {PAPER_MEAN_SPEED_MPS} m/s). These are the folds that shaped the "
+        'configuration: its levers were kept or dropped on their figures (docs/verdict.md, "How each lever was '
+        "chosen\"); missions no choice has seen are `make holdout`'s (reports/holdout.md)."
     ]
     overall = metrics["overall"]
+    across = metrics.get("verdict", {}).get("overall", {}).get(MODEL, {}).get("across_missions")
     if MODEL in overall and MA in overall:
         g = gain(overall[MODEL]["rmse"], overall[MA]["rmse"], False)
         paper = gain(PAPER_TABLE2[MODEL]["rmse"], PAPER_TABLE2[MA]["rmse"], False)
         verdict = "better" if g >= 0 else "worse"
-        lines.append(
-            f"**{label(MODEL)} RMSE {fmt(overall[MODEL]['rmse'], 4)} m/s against "
-            f"{fmt(overall[MA]['rmse'], 4)} m/s for MA: {fmt(abs(g), GAIN_DECIMALS)} % {verdict}** "
-            f"(paper: {fmt(paper, GAIN_DECIMALS)} % better)."
+        pooled_line = (
+            f"RMSE {fmt(overall[MODEL]['rmse'], 4)} m/s against {fmt(overall[MA]['rmse'], 4)} m/s for MA: "
+            f"{fmt(abs(g), GAIN_DECIMALS)} % {verdict}"
         )
+        if across:  # what a new mission can expect: the missions are the units, not the epochs
+            low, high = across["t_ci"]
+            lines.append(
+                f"**On the mean test mission {label(MODEL)} is {fmt(across['mean_pct'], GAIN_DECIMALS)} % better than "
+                f"MA (95 % t-interval over the {across['missions']} missions {fmt(low, GAIN_DECIMALS)} .. "
+                f"{fmt(high, GAIN_DECIMALS)}); pooled, {pooled_line}** (paper: {fmt(paper, GAIN_DECIMALS)} % better)."
+            )
+        else:
+            lines.append(f"**{label(MODEL)} {pooled_line}** (paper: {fmt(paper, GAIN_DECIMALS)} % better).")
     ratios = over_oracle(metrics)
     if ratios:
         shown = [m for m in (MODEL, MA) if m in ratios]

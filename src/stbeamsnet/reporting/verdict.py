@@ -1,5 +1,6 @@
-"""The report's "How sure is this" section and headline: each method's RMSE and margin over MA with their
-95 % confidence intervals, the Diebold-Mariano p-values, per fold and pooled (metrics.json's verdict)."""
+"""The report's "How sure is this" section and headline: each method's margin over MA across the test
+missions (a t-interval, sign-flip p), its RMSE and margin over MA with their 95 % confidence intervals and
+the Diebold-Mariano p-values within missions, per fold and pooled (metrics.json's verdict)."""
 
 from __future__ import annotations
 
@@ -22,8 +23,21 @@ def p_value(p: float) -> str:
     return "< 0.001" if p == p and p < 0.001 else fmt(p, P_DECIMALS)
 
 
+def across(v: dict) -> str:
+    """Return a network's margin over MA across the test missions, for the headline ('' for an old metrics.json)."""
+    a = v.get("across_missions")
+    if not a:
+        return ""
+    return (
+        f"{fmt(a['mean_pct'], GAIN_DECIMALS)} % better than MA on average over {a['missions']} test missions "
+        f"(95 % t-interval {ci(a['t_ci'], GAIN_DECIMALS)}, sign-flip p {p_value(a['sign_flip_p'])}), "
+        f"better than MA on {a['better']} of {a['missions']} missions. Pooled: "
+    )
+
+
 def headline(metrics: dict) -> list[Block]:
-    """Return the verdict's opening lines: each network's RMSE and margin over MA, with their CIs."""
+    """Return the verdict's opening lines: each network's margin over MA across the test missions, then its
+    pooled RMSE and margin over MA with their CIs."""
     verdict = metrics.get("verdict")
     if not verdict:
         return []
@@ -32,9 +46,10 @@ def headline(metrics: dict) -> list[Block]:
     for m in [m for m in NETWORKS if m in overall]:
         v = overall[m]
         lines.append(
-            f"**{label(m)}: RMSE {fmt(v['rmse'], 4)} m/s (95 % CI {ci(v['rmse_ci'], 4)}), "
+            f"**{label(m)}: {across(v)}RMSE {fmt(v['rmse'], 4)} m/s (95 % CI {ci(v['rmse_ci'], 4)}), "
             f"{fmt(v['vs_ma_pct'], GAIN_DECIMALS)} % better than MA (95 % CI {ci(v['vs_ma_ci'], GAIN_DECIMALS)}), "
-            f"{fmt(v['x_oracle'], RATIO_DECIMALS)} x the noise floor; Diebold-Mariano p {p_value(v['dm_p'])}.**"
+            f"{fmt(v['x_oracle'], RATIO_DECIMALS)} x the noise floor; Diebold-Mariano p within missions "
+            f"{p_value(v['dm_p'])}.**"
         )
     seeds = len(overall[MODEL]["per_seed_rmse"]) if MODEL in overall else 0
     lines.append(
@@ -70,7 +85,11 @@ def section(metrics: dict, figure: Path | None) -> list[Block]:
             "squared speed error with MA's at every outage epoch (the mean over draws and seeds), with a "
             "Newey-West variance within each mission; p is two-sided. With few missions an interval is as wide "
             "as the missions differ from one another, and a percentile bootstrap over few clusters is, if "
-            "anything, too narrow."
+            "anything, too narrow. Its units being outage epochs, the Diebold-Mariano p says how sure the "
+            "missions seen are, not how a new mission will go. For that the units are the test missions, one "
+            "improvement over MA each: the Student-t interval of their mean and the two-sided sign-flip test of "
+            "mean 0, exact over every sign pattern up to 12 missions, where its p cannot fall below 2 / 2^n "
+            "with n missions."
         )
     )
     names = [m for m in methods(metrics) if m in overall]
@@ -79,6 +98,7 @@ def section(metrics: dict, figure: Path | None) -> list[Block]:
         v = overall[m]
         seeds = ", ".join(fmt(r, 4) for r in v["per_seed_rmse"]) if len(v["per_seed_rmse"]) > 1 else ""
         reference = m in (MA, ORACLE)
+        missions = v.get("across_missions")  # absent for MA, and in a metrics.json from before it existed
         rows.append(
             [
                 label(m),
@@ -86,6 +106,8 @@ def section(metrics: dict, figure: Path | None) -> list[Block]:
                 ci(v["rmse_ci"], 4),
                 "" if m == MA else fmt(v["vs_ma_pct"], GAIN_DECIMALS),
                 "" if m == MA else ci(v["vs_ma_ci"], GAIN_DECIMALS),
+                ci(missions["t_ci"], GAIN_DECIMALS) if missions else "",
+                p_value(missions["sign_flip_p"]) if missions else "",
                 fmt(v["x_oracle"], RATIO_DECIMALS),
                 "" if reference else fmt(v["dm_stat"], 2),
                 "" if reference else p_value(v["dm_p"]),
@@ -100,9 +122,11 @@ def section(metrics: dict, figure: Path | None) -> list[Block]:
                 "RMSE 95 % CI",
                 "vs MA [%]",
                 "vs MA 95 % CI",
+                "vs MA across missions 95 % t-interval",
+                "sign-flip p across missions",
                 "x oracle",
-                "DM statistic",
-                "DM p",
+                "DM statistic within missions",
+                "DM p within missions",
                 "RMSE of each seed [m/s]",
             ],
             rows,

@@ -60,7 +60,7 @@ class TuningPaths:
     fold_metrics: Path  # the train stage's metrics of the fold's first seed (configured model, MA)
 
     @classmethod
-    def under(cls, tuning: Path, figures: Path, models: Path, fold_metrics: Path, fold: str, seed: int) -> TuningPaths:
+    def under(cls, tuning: Path, figures: Path, fold_metrics: Path, fold: str, seed: int) -> TuningPaths:
         """Return the stage's fixed paths."""
         tuning, figures = Path(tuning), Path(figures)
         return cls(
@@ -70,7 +70,7 @@ class TuningPaths:
             tuning / "summary.json",
             figures / "tuning_history.png",
             figures / "tuning_importance.png",
-            Path(models) / "tuned",
+            tuning / "model",
             Path(fold_metrics) / fold / f"seed{seed}.json",
         )
 

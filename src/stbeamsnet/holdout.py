@@ -1,0 +1,306 @@
+"""The hold-out: simulated missions that no choice has seen, and the frozen configuration's score on them, once.
+
+Every setting of the configuration was kept or dropped on the figures of the folds (split.test_missions), so
+those figures are optimistic by however much the choosing fitted their missions. The hold-out draws fresh
+missions from the same simulator (simulate.*) with a seed of its own, holdout.seed (in a section of
+its own, not simulate.*, so that the simulate stage's params, and every stage after it,
+stay as they are), builds their samples as the ingest and dataset stages do, and scores the models the train
+stages already wrote. A hold-out mission chooses nothing: the IMU axes' signs are the ones the development
+missions chose (the dataset stage's summary.json), each model brings its own normalisation, and the noise of
+the hold-out's DVL vectors and of its test draws comes from holdout.seed alone.
+
+The rule: a new holdout.seed for every new configuration; never tune on it. `run_holdout` refuses a seed that
+already scored other models (the previous holdout.out_json, by the models' hash); the same models scored
+again give the same bytes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, make_dataset
+from stbeamsnet.data.ingest import IngestConfig, ingest
+from stbeamsnet.data.levelling import label
+from stbeamsnet.data.samples import load, select
+from stbeamsnet.data.sensors import write_missions
+from stbeamsnet.data.simulate import SimConfig
+from stbeamsnet.data.split import newest_imu
+from stbeamsnet.errors import ConfigError, InputError
+from stbeamsnet.evaluation.baselines import BASELINES
+from stbeamsnet.evaluation.forecasts import network, noise_draws
+from stbeamsnet.evaluation.horizon import oracle
+from stbeamsnet.evaluation.metrics import speed_metrics
+from stbeamsnet.evaluation.missions import across_missions
+from stbeamsnet.io import atomic_dir, atomic_file, read_json, write_json
+from stbeamsnet.names import ENSEMBLE, MA, MODEL, ORACLE, PAPER
+from stbeamsnet.names import label as method_label
+from stbeamsnet.recursion import outage_steps, recursive_forecast
+
+PREFIX = "Holdout"  # the hold-out's missions are Holdout1..N, never a development mission's TrajectoryK
+TITLE = "Missions no choice has seen"
+RULE = "a new holdout.seed for every new configuration; never tune on it"
+
+
+@dataclass(frozen=True)
+class HoldoutConfig:
+    seed: int = 1042  # the hold-out's simulate seed: a fresh seed for every new configuration; never tuned on
+    n_missions: int = 9
+    dir: str = "data/holdout"  # raw/ (the simulator's TrajectoryK layout), ingested/ and dataset/ (HoldoutK)
+    out_md: str = "reports/holdout.md"
+    out_json: str = "reports/holdout.json"
+
+
+@dataclass(frozen=True)
+class Development:
+    """What the folds chose and trained, where run_holdout finds it."""
+
+    seed: int  # the configuration's seed (its missions and their noise); the hold-out's must differ
+    dataset_dir: Path  # the dataset stage's out: summary.json holds the IMU axes' signs the missions chose
+    models_dir: Path  # <fold>/seed<s>/best.ckpt and <fold>/paper_seed<s>/best.ckpt
+    folds: tuple[str, ...]
+    seeds: tuple[int, ...]
+    paper_seeds: tuple[int, ...] = ()
+    metrics: Path | None = None  # the evaluate stage's metrics.json: the folds' own figures, shown beside
+
+
+def check_holdout(cfg: HoldoutConfig, dev_seed: int) -> None:
+    """Raise ConfigError naming the holdout key that cannot give missions no choice has seen."""
+    if cfg.n_missions < 1:
+        raise ConfigError(f"holdout.n_missions must be >= 1, got {cfg.n_missions}")
+    if cfg.seed == dev_seed:
+        raise ConfigError(f"holdout.seed={cfg.seed} is the configuration's seed: it would redraw the folds' missions")
+
+
+def checkpoint(models_dir: Path, fold: str, seed: int, setup: str = "configured") -> Path:
+    """Return the best checkpoint of one fold x seed, where the train stage writes it (FoldOutputs.under)."""
+    name = f"seed{seed}" if setup == "configured" else f"{setup}_seed{seed}"
+    return Path(models_dir) / fold / name / "best.ckpt"
+
+
+def trained_models(dev: Development) -> list[tuple[str, str, Path]]:
+    """Return (method, '<fold>/<seed name>', checkpoint) of every trained model, or raise InputError naming the
+    first one missing."""
+    out = []
+    for method, setup, seeds in ((MODEL, "configured", dev.seeds), (PAPER, "paper", dev.paper_seeds)):
+        for fold in dev.folds:
+            for seed in seeds:
+                path = checkpoint(dev.models_dir, fold, seed, setup)
+                if not path.is_file():
+                    raise InputError(
+                        f"{path}: missing trained model ({method}, fold {fold}, seed {seed}); run `dvc repro` first"
+                    )
+                out.append((method, f"{fold}/{path.parent.name}", path))
+    return out
+
+
+def models_hash(modules: list) -> str:
+    """Return the SHA-256 of every module's weights and buffers (its normalisation too), in order."""
+    h = hashlib.sha256()
+    for module in modules:
+        for name, tensor in module.state_dict().items():
+            h.update(name.encode())
+            h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def development_axes(dataset_dir: Path, dataset: DatasetConfig, outage: OutageConfig, seed: int, window: int):
+    """Return the IMU axes' signs the development missions chose, after checking that the dataset stage's summary
+    was written with this configuration."""
+    path = Path(dataset_dir) / "summary.json"
+    if not path.is_file():
+        raise InputError(f"{path}: missing; run `dvc repro` first")
+    summary = read_json(path)
+    now = json.loads(json.dumps({"dataset": asdict(dataset), "outage": asdict(outage), "seed": seed, "window": window}))
+    for key, value in now.items():
+        if summary.get(key) != value:
+            raise InputError(f"{path}: written with another {key} than this configuration's; run `dvc repro` first")
+    if "levelling_axes" not in summary:
+        raise InputError(f"{path}: no levelling_axes, written by an older dataset stage; run `dvc repro` first")
+    return tuple(float(s) for s in summary["levelling_axes"])
+
+
+def build_holdout(
+    cfg: HoldoutConfig,
+    sim: SimConfig,
+    ingest_cfg: IngestConfig,
+    dataset: DatasetConfig,
+    outage: OutageConfig,
+    axes: tuple[float, ...],
+) -> dict:
+    """Return the summary of the hold-out's dataset after writing holdout.dir: the simulate, ingest and dataset
+    stages' outs for cfg.n_missions missions of seed cfg.seed, named HoldoutK, levelled with `axes`."""
+    given = replace(dataset, levelling=replace(dataset.levelling, axes=tuple(int(s) for s in axes)))  # chooses nothing
+    with atomic_dir(Path(cfg.dir)) as tmp:
+        write_missions(replace(sim, n_missions=cfg.n_missions), seed=cfg.seed, out_dir=tmp / "raw")
+        ingest(tmp / "raw", tmp / "ingested", ingest_cfg)
+        for k in range(1, cfg.n_missions + 1):  # the raw layout's names are the development missions'
+            (tmp / "ingested" / f"Trajectory{k}.parquet").rename(tmp / "ingested" / f"{PREFIX}{k}.parquet")
+        return make_dataset(tmp / "ingested", tmp / "dataset", given, outage, seed=cfg.seed, window=ingest_cfg.window)
+
+
+def forecast_all(samples: dict, modules: list[tuple[str, object]], noise, draws: int, seed: int, progress=False):
+    """Return the scored samples (the outage epochs) under draw 0 and {method: forecasts (K, D, N, 3)}: K models
+    (1 for the ensemble, the baselines and the oracle), D noise draws of seed `seed`, N outage epochs."""
+    from tqdm import tqdm
+
+    test = select(samples, samples["is_outage"])
+    step = outage_steps(test["mission"], test["epoch"])
+    drawn = noise_draws(test, noise, draws, seed)
+    nets: dict[str, list] = {}
+    for method, module in tqdm(modules, desc="holdout: models", disable=not progress):
+        cut = [newest_imu(d, module.hparams.imu_len) for d in drawn]  # the IMU the model was trained to see
+        f = network(module)
+        nets.setdefault(method, []).append([recursive_forecast(f, d["imu"], d["dvl_past"], step) for d in cut])
+    out = {m: np.asarray(v) for m, v in nets.items()}
+    out = {MODEL: out[MODEL], ENSEMBLE: out[MODEL].mean(axis=0, keepdims=True), **out}  # the networks first
+    fixed = [{**BASELINES, ORACLE: oracle(d, step)} for d in drawn]  # the oracle reads each draw's own noise
+    for method in fixed[0]:
+        out[method] = np.asarray(
+            [[recursive_forecast(f[method], d["imu"], d["dvl_past"], step) for f, d in zip(fixed, drawn)]]
+        )
+    return test, out
+
+
+def rmse(truth: np.ndarray, rows: np.ndarray) -> float:
+    """Return the speed RMSE [m/s] of forecasts (K, D, N, 3) of the N true vectors (N, 3), every row pooled."""
+    k, d = rows.shape[:2]
+    return speed_metrics(np.tile(truth, (k * d, 1)), rows.reshape(-1, 3))["rmse"]
+
+
+def score(test: dict, forecasts: dict[str, np.ndarray], resamples: int, rng: np.random.Generator) -> dict:
+    """Return every method's pooled and per-mission speed RMSE [m/s] and improvement over MA [%], and (not MA) the
+    statistics across missions of its per-mission improvements."""
+    missions = list(dict.fromkeys(test["mission"].tolist()))
+    per = {
+        m: {name: rmse(test["target"][test["mission"] == name], v[:, :, test["mission"] == name]) for name in missions}
+        for m, v in forecasts.items()
+    }
+    pooled = {m: rmse(test["target"], v) for m, v in forecasts.items()}
+    out = {}
+    for m in forecasts:
+        gains = [100 * (1 - per[m][name] / per[MA][name]) for name in missions]
+        out[m] = {
+            "rmse": pooled[m],
+            "vs_ma_pct": 100 * (1 - pooled[m] / pooled[MA]),
+            "missions": {name: {"rmse": per[m][name], "vs_ma_pct": g} for name, g in zip(missions, gains)},
+        }
+        if m != MA:
+            out[m]["across_missions"] = across_missions(np.asarray(gains), resamples, rng)
+        if m in (MODEL, PAPER):
+            out[m]["per_model_rmse"] = [rmse(test["target"], v[None]) for v in forecasts[m]]
+    return out
+
+
+def fold_figures(metrics_path: Path | None) -> dict | None:
+    """Return {method: {rmse, vs_ma_pct}} pooled over the folds (the evaluate stage's verdict), None without it."""
+    if metrics_path is None or not Path(metrics_path).is_file():
+        return None
+    overall = read_json(metrics_path).get("verdict", {}).get("overall", {})
+    return {m: {"rmse": v["rmse"], "vs_ma_pct": v["vs_ma_pct"]} for m, v in overall.items()}
+
+
+def run_holdout(
+    cfg: HoldoutConfig,
+    dev: Development,
+    sim: SimConfig,
+    ingest_cfg: IngestConfig,
+    dataset: DatasetConfig,
+    outage: OutageConfig,
+    draws: int,
+    resamples: int,
+    commit: str,
+    threads: int | None = None,
+    progress: bool = False,
+) -> dict:
+    """Return the hold-out's scores after writing holdout.dir, holdout.out_json and holdout.out_md; `threads`: torch's
+    (None: as it is)."""
+    check_holdout(cfg, dev.seed)
+    axes = development_axes(dev.dataset_dir, dataset, outage, dev.seed, ingest_cfg.window)
+    models = trained_models(dev)
+    import torch
+
+    from stbeamsnet.model.training import load_module  # Lightning's import: 4 s, after the checks
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    modules = [load_module(path) for _, _, path in models]
+    digest = models_hash(modules)
+    out_json = Path(cfg.out_json)
+    if out_json.is_file():
+        before = read_json(out_json)
+        if before.get("seed") == cfg.seed and before.get("models_sha256") != digest:
+            raise ConfigError(
+                f"holdout.seed={cfg.seed} already scored other models ({out_json}): a new configuration takes a new "
+                "holdout.seed, never the one it was compared on"
+            )
+    summary = build_holdout(cfg, sim, ingest_cfg, dataset, outage, axes)
+    samples = load(Path(cfg.dir) / "dataset" / "samples.npz")
+    test, forecasts = forecast_all(
+        samples, [(m, module) for (m, _, _), module in zip(models, modules)], dataset.noise, draws, cfg.seed, progress
+    )
+    methods = score(test, forecasts, resamples, np.random.default_rng([cfg.seed, 3]))
+    result = {
+        "rule": RULE,
+        "seed": cfg.seed,
+        "commit": commit,
+        "missions": {m["mission"]: {"outage_epochs": m["outage_epochs"]} for m in summary["missions"]},
+        "noise_draws": draws,
+        "levelling_axes": list(axes),
+        "models": {m: [name for mm, name, _ in models if mm == m] for m in dict.fromkeys(m for m, _, _ in models)},
+        "models_sha256": digest,
+        "methods": methods,
+        "folds": fold_figures(dev.metrics),  # the folds that shaped the configuration, for comparison only
+    }
+    write_json(out_json, result)
+    with atomic_file(Path(cfg.out_md)) as f:
+        f.write(markdown(result))
+    return result
+
+
+def _pct(x: float) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:+.1f}"
+
+
+def markdown(result: dict) -> str:
+    """Return the hold-out report: the folds that shaped the configuration beside the missions no choice has seen."""
+    missions, methods, folds = list(result["missions"]), result["methods"], result["folds"] or {}
+    models = result["models"]
+    counts = ", ".join(f"{len(v)} {method_label(m)}" for m, v in models.items())
+    lines = [
+        f"# {TITLE}",
+        "",
+        f"{len(missions)} simulated missions ({', '.join(missions)}) drawn with holdout.seed = {result['seed']} "
+        f"from the configuration's simulate.*, scored once by the models already trained ({counts}; commit "
+        f"{result['commit']}), levelled with the IMU axes' signs the development missions chose "
+        f"({label(result['levelling_axes'])}): {sum(m['outage_epochs'] for m in result['missions'].values())} "
+        f"outage epochs under {result['noise_draws']} noise draws. ST-BeamsNet pools every fold x seed model; "
+        "the ensemble is the mean forecast of all of them.",
+        "",
+        f"**Rule: {RULE}.** `make holdout` after `make repro`.",
+        "",
+        "| method | the folds that shaped the configuration: RMSE [m/s] | vs MA [%] "
+        "| missions no choice has seen: RMSE [m/s] | vs MA [%] | mean over missions [%] (95 % t interval) "
+        "| better than MA | sign-flip p |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for m, v in methods.items():
+        f, across = folds.get(m), v.get("across_missions")
+        cells = [method_label(m), f"{f['rmse']:.4f}" if f else "n/a", _pct(f["vs_ma_pct"]) if f else "n/a"]
+        cells += [f"{v['rmse']:.4f}", _pct(v["vs_ma_pct"])]
+        if across:
+            low, high = across["t_ci"]
+            cells += [f"{_pct(across['mean_pct'])} ({_pct(low)} .. {_pct(high)})"]
+            cells += [f"{across['better']} of {across['missions']}", f"{across['sign_flip_p']:.3f}"]
+        else:
+            cells += ["", "", ""]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Speed RMSE [m/s] per mission:", "", "| method | " + " | ".join(missions) + " |"]
+    lines.append("|---|" + "---:|" * len(missions))
+    for m, v in methods.items():
+        lines.append(f"| {method_label(m)} | " + " | ".join(f"{v['missions'][n]['rmse']:.4f}" for n in missions) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,234 @@
+"""The hold-out: fresh missions, the development missions' axes, the frozen models scored on them, byte for byte."""
+
+import json
+import shutil
+import subprocess
+from dataclasses import replace
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from stbeamsnet.config import compose, load_params, plain, to_dataclass
+from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows, make_dataset, mission_seed
+from stbeamsnet.data.ingest import IngestConfig, ingest
+from stbeamsnet.data.samples import load, select
+from stbeamsnet.data.sensors import write_missions
+from stbeamsnet.data.simulate import SimConfig
+from stbeamsnet.data.split import fold_samples, make_split, newest_imu, read_folds, read_stats
+from stbeamsnet.data.validity import epoch_validity
+from stbeamsnet.errors import ConfigError, InputError
+from stbeamsnet.evaluation.folds import FoldOutputs
+from stbeamsnet.evaluation.forecasts import noise_draws
+from stbeamsnet.holdout import (
+    RULE,
+    TITLE,
+    Development,
+    HoldoutConfig,
+    build_holdout,
+    check_holdout,
+    checkpoint,
+    development_axes,
+    markdown,
+    run_holdout,
+    trained_models,
+)
+from stbeamsnet.model.network import ModelConfig
+from stbeamsnet.model.training import TrainConfig, fit, forecast, load_module
+
+# Lightning's, of the checkpoint folders the train stage's fingerprint file shares and of its own internals
+pytestmark = pytest.mark.filterwarnings("ignore:.*exists and is not empty", "ignore:.*LeafSpec")
+ROOT = Path(__file__).resolve().parents[1]
+SIM = replace(SimConfig(), n_missions=3, duration_s=80.0)  # the shortest missions whose axes choices agree
+DATASET, OUTAGE, INGEST = DatasetConfig(), OutageConfig(), IngestConfig()
+FOLDS = ("Trajectory1", "Trajectory2")
+DRAWS = 2
+QUICK = dict(target="residual", max_epochs=1, patience=1, batch_size=64, fresh_noise=False, threads=1)
+QUICK.update(ema_decay=0.0, rollout=0.0, val_draws=1, schedule="constant", optimizer="adam", weight_decay=0.0)
+# (setup, seed, model, train): a configured model seeing one DVL interval of IMU, the paper's two
+SETUPS = [
+    ("configured", 42, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False), 1),
+    ("paper", 7, ModelConfig(gamma=20, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True), 2),
+]
+
+
+@pytest.fixture(scope="module")
+def dev(tmp_path_factory):
+    """Return a tiny development side: 3 simulated missions, their dataset (the axes chosen), 2 folds x (1 configured
+    + 1 paper) trained models."""
+    root = tmp_path_factory.mktemp("dev")
+    write_missions(SIM, seed=42, out_dir=root / "raw")
+    ingest(root / "raw", root / "ingested", INGEST)
+    make_dataset(root / "ingested", root / "dataset", DATASET, OUTAGE, seed=42, window=INGEST.window)
+    make_split(root / "dataset", root / "split", list(FOLDS), 1, "all")
+    samples, folds = load(root / "dataset" / "samples.npz"), read_folds(root / "split")
+    for fold in FOLDS:
+        for setup, seed, model, intervals in SETUPS:
+            train = replace(TrainConfig(), imu_intervals=intervals, **QUICK)
+            fit_s, val_s, _ = fold_samples(samples, folds[fold], "all", intervals * INGEST.window)
+            ckpt_dir = checkpoint(root / "models", fold, seed, setup).parent
+            fit(fit_s, val_s, read_stats(root / "split", fold), model, train, seed, ckpt_dir=ckpt_dir, progress=False)
+    return root, Development(
+        seed=42, dataset_dir=root / "dataset", models_dir=root / "models", folds=FOLDS, seeds=(42,), paper_seeds=(7,)
+    )
+
+
+def holdout_cfg(folder: Path, seed: int = 1042) -> HoldoutConfig:
+    return HoldoutConfig(
+        seed=seed,
+        n_missions=2,
+        dir=str(folder / "holdout"),
+        out_md=str(folder / "h.md"),
+        out_json=str(folder / "h.json"),
+    )
+
+
+def score(cfg: HoldoutConfig, dev: Development) -> dict:
+    return run_holdout(cfg, dev, SIM, INGEST, DATASET, OUTAGE, draws=DRAWS, resamples=100, commit="abc1234")
+
+
+@pytest.fixture(scope="module")
+def scored(dev, tmp_path_factory):
+    root = tmp_path_factory.mktemp("holdout")
+    cfg = holdout_cfg(root)
+    return cfg, score(cfg, dev[1])
+
+
+def test_the_holdout_section_of_conf_is_the_dataclass_and_params_yaml():
+    cfg = compose(["~profile"])
+    assert to_dataclass(HoldoutConfig, cfg.holdout, "holdout") == HoldoutConfig()
+    assert load_params()["holdout"] == plain(compose())["holdout"]
+
+
+def test_the_holdout_missions_are_fresh_ones_of_the_same_simulator(dev, scored):
+    root, _ = dev
+    cfg, result = scored
+    assert list(result["missions"]) == ["Holdout1", "Holdout2"]
+    assert sorted(p.name for p in (Path(cfg.dir) / "ingested").iterdir()) == ["Holdout1.parquet", "Holdout2.parquet"]
+    for k in (1, 2):
+        new = np.loadtxt(Path(cfg.dir) / "raw" / f"Trajectory{k}" / f"GT_trajectory{k}.csv", delimiter=",", skiprows=1)
+        for j in (1, 2, 3):
+            old = np.loadtxt(root / "raw" / f"Trajectory{j}" / f"GT_trajectory{j}.csv", delimiter=",", skiprows=1)
+            assert new.shape == old.shape  # the same simulate.*: as long, as often sampled
+            assert not np.allclose(new[:, 1:], old[:, 1:])  # another trajectory
+
+
+def test_the_holdout_is_levelled_with_the_development_axes_and_noised_by_its_own_seed(dev, tmp_path):
+    root, _ = dev
+    dataset = tmp_path / "dataset"
+    shutil.copytree(root / "dataset", dataset)
+    summary = json.loads((dataset / "summary.json").read_text())
+    assert summary["levelling_axes"] == [1.0, 1.0, 1.0]  # what the simulated missions choose
+    summary["levelling_axes"] = [1.0, -1.0, 1.0]  # a development side that chose otherwise
+    (dataset / "summary.json").write_text(json.dumps(summary))
+    axes = development_axes(dataset, DATASET, OUTAGE, 42, INGEST.window)
+    cfg = holdout_cfg(tmp_path)
+    built = build_holdout(cfg, SIM, INGEST, DATASET, OUTAGE, axes)
+    assert built["levelling_axes"] == [1.0, -1.0, 1.0] and built["levelling_axes_error"] == {}  # chose nothing
+    samples = load(Path(cfg.dir) / "dataset" / "samples.npz")
+    table = pd.read_parquet(Path(cfg.dir) / "ingested" / "Holdout1.parquet")
+    ok = epoch_validity(table, "Holdout1")
+
+    def windows(seed, signs):
+        return build_windows(table, "Holdout1", DATASET, OUTAGE, mission_seed(seed, "Holdout1"), 100, ok, signs)
+
+    ours, mine = select(samples, samples["mission"] == "Holdout1"), windows(1042, (1.0, -1.0, 1.0))
+    assert np.array_equal(ours["imu"], mine["imu"]) and np.array_equal(ours["dvl_past"], mine["dvl_past"])
+    assert not np.array_equal(ours["imu"][:, :, 6:], windows(1042, (1.0, 1.0, 1.0))["imu"][:, :, 6:])
+    assert not np.array_equal(ours["dvl_past"], windows(42, (1.0, -1.0, 1.0))["dvl_past"])  # not the dev seed
+
+
+def test_a_dataset_of_another_configuration_is_refused(dev):
+    root, _ = dev
+    with pytest.raises(InputError, match=r"summary\.json: written with another outage .* run `dvc repro` first"):
+        development_axes(root / "dataset", DATASET, replace(OUTAGE, period_s=5), 42, INGEST.window)
+
+
+def test_the_same_seed_gives_the_same_bytes(dev, scored, tmp_path):
+    cfg, _ = scored
+    again = holdout_cfg(tmp_path)
+    score(again, dev[1])
+    assert Path(again.out_json).read_bytes() == Path(cfg.out_json).read_bytes()
+    assert Path(again.out_md).read_bytes() == Path(cfg.out_md).read_bytes()
+    score(cfg, dev[1])  # the same models scored again under the same seed: allowed, and the same
+    assert Path(again.out_json).read_bytes() == Path(cfg.out_json).read_bytes()
+
+
+def test_the_pooled_rmse_is_the_one_of_the_forecasts(dev, scored):
+    _, development = dev
+    cfg, result = scored
+    samples = load(Path(cfg.dir) / "dataset" / "samples.npz")
+    drawn = noise_draws(select(samples, samples["is_outage"]), DATASET.noise, DRAWS, 1042)
+    truth = np.linalg.norm(drawn[0]["target"].astype(np.float64), axis=1)
+
+    def pooled(forecasts):
+        return float(np.sqrt(np.mean([(np.linalg.norm(f, axis=1) - truth) ** 2 for f in forecasts])))
+
+    assert result["methods"]["ma"]["rmse"] == pytest.approx(
+        pooled([d["dvl_past"].astype(np.float64).mean(axis=1) for d in drawn]), 1e-12
+    )
+    modules = {name: load_module(path) for _, name, path in trained_models(development)}
+    nets = {  # outages of one epoch: every forecast a one-shot one
+        name: [forecast(m, newest_imu(d, m.hparams.imu_len)["imu"], d["dvl_past"]) for d in drawn]
+        for name, m in modules.items()
+    }
+    configured = [nets[n] for n in result["models"]["st_beamsnet"]]
+    assert result["models"]["st_beamsnet"] == ["Trajectory1/seed42", "Trajectory2/seed42"]
+    assert result["methods"]["st_beamsnet"]["rmse"] == pytest.approx(pooled(sum(configured, [])), 1e-9)
+    ensemble = [np.mean([c[d] for c in configured], axis=0) for d in range(DRAWS)]
+    assert result["methods"]["st_beamsnet_ens"]["rmse"] == pytest.approx(pooled(ensemble), 1e-9)
+    paper = sum((nets[n] for n in result["models"]["st_beamsnet_paper"]), [])
+    assert result["methods"]["st_beamsnet_paper"]["rmse"] == pytest.approx(pooled(paper), 1e-9)
+    ma, net = result["methods"]["ma"], result["methods"]["st_beamsnet"]
+    assert net["vs_ma_pct"] == pytest.approx(100 * (1 - net["rmse"] / ma["rmse"]))
+    assert net["across_missions"]["missions"] == 2 and "across_missions" not in ma
+
+
+def test_a_missing_model_is_named_in_one_line(dev):
+    _, development = dev
+    missing = checkpoint(development.models_dir, "Trajectory1", 43)
+    with pytest.raises(InputError) as err:
+        trained_models(replace(development, seeds=(42, 43)))
+    assert str(err.value) == (
+        f"{missing}: missing trained model (st_beamsnet, fold Trajectory1, seed 43); run `dvc repro` first"
+    )
+
+
+def test_the_checkpoints_are_where_the_train_stage_writes_them():
+    paths = SimpleNamespace(models="m", forecasts="f", fold_metrics="fm", horizon="h")
+    for setup in ("configured", "paper"):
+        assert checkpoint(Path("m"), "T1", 43, setup) == FoldOutputs.under(
+            Path(""), paths, "T1", 43, setup
+        ).model_dir / ("best.ckpt")
+
+
+def test_a_seed_that_scored_other_models_or_the_folds_missions_is_refused(dev, scored, tmp_path):
+    _, development = dev
+    cfg, result = scored
+    stale = tmp_path / "h.json"
+    stale.write_text(json.dumps({**result, "models_sha256": "0" * 64}))
+    with pytest.raises(ConfigError, match=r"holdout\.seed=1042 already scored other models .* a new holdout\.seed"):
+        score(replace(cfg, out_json=str(stale), dir=str(tmp_path / "holdout")), development)
+    assert not (tmp_path / "holdout").exists()  # refused before a mission was drawn
+    with pytest.raises(ConfigError, match=r"holdout\.seed=42 is the configuration's seed"):
+        check_holdout(HoldoutConfig(seed=42), dev_seed=42)
+
+
+def test_the_report_separates_the_folds_from_the_missions_no_choice_has_seen(scored):
+    cfg, result = scored
+    text = Path(cfg.out_md).read_text()
+    assert text == markdown(result) and text.startswith(f"# {TITLE}\n")
+    assert "holdout.seed = 1042" in text and "commit abc1234" in text and RULE in text
+    assert "| ST-BeamsNet | n/a | n/a |" in text  # no folds' metrics given
+    folds = {m: {"rmse": 0.05, "vs_ma_pct": 12.5} for m in result["methods"]}
+    text = markdown({**result, "folds": folds})
+    ours = result["methods"]["st_beamsnet"]
+    assert f"| ST-BeamsNet | 0.0500 | +12.5 | {ours['rmse']:.4f} | {ours['vs_ma_pct']:+.1f} |" in text
+    assert "the folds that shaped the configuration" in text and "missions no choice has seen" in text
+
+
+def test_make_holdout_runs_the_entry_point():
+    out = subprocess.run(["make", "-n", "holdout"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1].endswith("python -m pipeline.holdout")
