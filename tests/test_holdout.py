@@ -230,5 +230,7 @@ def test_the_report_separates_the_folds_from_the_missions_no_choice_has_seen(sco
 
 
 def test_make_holdout_runs_the_entry_point():
-    out = subprocess.run(["make", "-n", "holdout"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        ["make", "--no-print-directory", "-n", "holdout"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
     assert out.strip().splitlines()[-1].endswith("python -m pipeline.holdout")
