@@ -8,8 +8,7 @@ import hydra
 from stbeamsnet import tracking
 from stbeamsnet.config import plain, simulated_missions, to_dataclass
 from stbeamsnet.errors import one_line_errors
-from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon, validation_summary
-from stbeamsnet.io import write_json
+from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
@@ -27,10 +26,8 @@ def main(cfg) -> None:
         cfg.seed,
         Path(cfg.paths.metrics),
         Path(cfg.paths.predictions),
+        Path(cfg.paths.fold_metrics),
     )
-    # What a choice between configurations reads: never the test missions' figures above.
-    metrics["validation"] = validation_summary(Path(cfg.paths.fold_metrics), folds, seeds, paper_seeds)
-    write_json(Path(cfg.paths.metrics), metrics)
     # The navigation-frame position error is meaningful only where the GT attitude is exact.
     horizon = evaluate_horizon(
         Path(cfg.paths.horizon),

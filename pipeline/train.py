@@ -121,6 +121,7 @@ def main(cfg) -> None:
             cfg.seed,
             root / cfg.paths.metrics,
             root / cfg.paths.predictions,
+            root / cfg.paths.fold_metrics,
         )
         evaluate_horizon(
             root / cfg.paths.horizon,

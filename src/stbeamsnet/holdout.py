@@ -37,7 +37,7 @@ from stbeamsnet.evaluation.horizon import oracle
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import atomic_dir, atomic_file, read_json, write_json
-from stbeamsnet.names import ENSEMBLE, MA, MODEL, ORACLE, PAPER
+from stbeamsnet.names import ENSEMBLE, MA, MODEL, ORACLE, PAPER, run_name
 from stbeamsnet.names import label as method_label
 from stbeamsnet.recursion import outage_steps, recursive_forecast
 
@@ -78,8 +78,7 @@ def check_holdout(cfg: HoldoutConfig, dev_seed: int) -> None:
 
 def checkpoint(models_dir: Path, fold: str, seed: int, setup: str = "configured") -> Path:
     """Return the best checkpoint of one fold x seed, where the train stage writes it (FoldOutputs.under)."""
-    name = f"seed{seed}" if setup == "configured" else f"{setup}_seed{seed}"
-    return Path(models_dir) / fold / name / "best.ckpt"
+    return Path(models_dir) / fold / run_name(seed, setup) / "best.ckpt"
 
 
 def trained_models(dev: Development) -> list[tuple[str, str, Path]]:

@@ -43,3 +43,8 @@ def columns(method: str) -> list[str]:
 def methods_of(table: pd.DataFrame) -> list[str]:
     """Return the method names of a forecast table, in column order."""
     return [c[:-3] for c in table.columns if c.endswith("_vx") and c != "vx_true"]
+
+
+def run_name(seed: int, setup: str = "configured") -> str:
+    """Return the name a fold's run of one setup and seed gives its model folder and files: seed42, paper_seed42."""
+    return f"seed{seed}" if setup == "configured" else f"{setup}_seed{seed}"

@@ -7,8 +7,8 @@ on one thread and 851 on two. So the train stage runs its runs `train.jobs` at a
 
 Hydra's joblib launcher and `dvc exp run --queue -j` run jobs side by side too, but each job is a new
 process that imports Lightning, MLflow and the project again (about 9 s) and reads the dataset again. Here
-the workers are forked from the process that already did both, so a worker starts in milliseconds; that is
-also why the dataset reaches them through a module global rather than pickled. The parent runs no torch
+the workers are forked from the process that already did both (`python -c "import pipeline.train"` took 8.7 s),
+and the dataset reaches them through a module global rather than pickled. The parent runs no torch
 operation before it forks, and each worker caps the thread pools it inherits (threadpoolctl, `_run`). Each
 run's numbers depend on its own seed and settings alone, not on what runs beside it or before it in a worker.
 """

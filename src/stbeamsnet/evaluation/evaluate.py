@@ -24,7 +24,7 @@ from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.evaluation.metrics import speed_errors, speed_metrics
 from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import atomic_dir, write_json
-from stbeamsnet.names import ENSEMBLE, MA, MODEL, ORACLE, PAPER, columns, methods_of, true_columns
+from stbeamsnet.names import ENSEMBLE, MA, MODEL, ORACLE, PAPER, columns, methods_of, run_name, true_columns
 
 KEYS = ["mission", "t_s", "draw"]  # what identifies a row of a forecasts file
 
@@ -46,7 +46,7 @@ class Forecasts:
 
 def forecast_file(folder: Path, fold: str, seed: int, setup: str = "configured") -> Path:
     """Return the path of a fold x seed forecasts file written by the train stage."""
-    return Path(folder) / fold / (f"seed{seed}.csv" if setup == "configured" else f"{setup}_seed{seed}.csv")
+    return Path(folder) / fold / f"{run_name(seed, setup)}.csv"
 
 
 def read_fold(folder: Path, fold: str, seeds: list[int], paper_seeds: list[int]) -> Forecasts:
@@ -184,9 +184,11 @@ def evaluate(
     seed: int,
     metrics_path: Path,
     predictions_dir: Path,
+    validation_dir: Path | None = None,
 ) -> dict:
     """Write metrics.json and each fold's predictions table (the paper's protocol: draw 0, a network's first
-    seed, the ensemble beside it) from the train stages' forecasts; return the metrics."""
+    seed, the ensemble beside it) from the train stages' forecasts; return the metrics. With `validation_dir`
+    (the runs' fold_metrics), metrics.json also holds the validation missions' scores (`validation_summary`)."""
     read = {f: read_fold(forecasts_dir, f, seeds, paper_seeds) for f in folds}
     methods = methods_of(next(iter(read.values())).table)
     fold_metrics = {f: pooled_metrics({f: fc}, methods) for f, fc in read.items()}
@@ -198,6 +200,8 @@ def evaluate(
     )
     metrics["paper_protocol"] = paper
     metrics["verdict"] = verdict(read, methods, cfg, seed)
+    if validation_dir is not None:  # what a choice between configurations reads, never the figures above
+        metrics["validation"] = validation_summary(validation_dir, folds, seeds, paper_seeds)
     with atomic_dir(predictions_dir) as tmp:
         for f, t in protocol.items():
             t.to_csv(tmp / f"{f}.csv", index=False, float_format="%.6f")
@@ -209,7 +213,7 @@ def validation_summary(folder: Path, folds: list[str], seeds: list[int], paper_s
     """Return the validation missions' scores, what chooses between configurations: per network and MA, the mean
     one-epoch speed RMSE [m/s] over its folds and seeds, and the speed RMSE per step of their long outages (the
     root of the mean square over the folds' and seeds' values)."""
-    runs = [(f"seed{s}", MODEL) for s in seeds] + [(f"paper_seed{s}", PAPER) for s in paper_seeds]
+    runs = [(run_name(s), MODEL) for s in seeds] + [(run_name(s, "paper"), PAPER) for s in paper_seeds]
     one, long, steps, missions = {}, {}, [], set()
     for fold in folds:
         for name, network in runs:
@@ -219,19 +223,17 @@ def validation_summary(folder: Path, folds: list[str], seeds: list[int], paper_s
             scores = json.loads(path.read_text())
             missions |= set(scores["missions"])
             steps = scores["horizon"]["steps"]
-            for method, value in scores["rmse_mps"].items():
-                if method != MA or network == MODEL:  # MA once per fold and seed, beside the configured model
-                    one.setdefault(method, []).append(value)
-            for method, curve in scores["horizon"]["rmse_mps"].items():
-                if method in (network, MA) and (method != MA or network == MODEL):
-                    long.setdefault(method, []).append(np.square(curve))
+            # The run's network, and MA once per fold and seed: beside the configured model's runs.
+            kept = [network, MA] if network == MODEL else [network]
+            for method in kept:
+                one.setdefault(method, []).append(scores["rmse_mps"][method])
+                long.setdefault(method, []).append(np.square(scores["horizon"]["rmse_mps"][method]))
     return {
         "missions": sorted(missions),
         "steps": steps,
         "methods": {
             m: {"rmse_mps": float(np.mean(one[m])), "horizon_rmse_mps": np.sqrt(np.mean(long[m], axis=0)).tolist()}
             for m in one
-            if m in long
         },
     }
 

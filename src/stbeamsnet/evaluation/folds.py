@@ -35,7 +35,7 @@ from stbeamsnet.io import atomic_file, write_json
 from stbeamsnet.model.export import export_onnx, export_torchscript, input_ranges
 from stbeamsnet.model.network import ModelConfig, check_config, raw_channels
 from stbeamsnet.model.training import TrainConfig, fit, forecast
-from stbeamsnet.names import MA, MODEL
+from stbeamsnet.names import MA, MODEL, run_name
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,7 @@ class FoldOutputs:
     @classmethod
     def under(cls, root: Path, paths, fold: str, seed: int, setup: str = "configured") -> FoldOutputs:
         """Return the outputs of one fold x seed under `root` (the repository, or a sweep job's folder)."""
-        name = f"seed{seed}" if setup == "configured" else f"{setup}_seed{seed}"
+        name = run_name(seed, setup)
         return cls(
             model_dir=root / paths.models / fold / name,
             forecasts=root / paths.forecasts / fold / f"{name}.csv",

@@ -76,16 +76,16 @@ def draw_predictions(module, test: dict, noise: NoiseConfig, draws: int, seed: i
     """Return the predictions table of every method under each noise draw, one after the other, with a draw column."""
     drawn = noise_draws(test, noise, draws, seed)
     every, step = stacked(drawn, outage_steps(test["mission"], test["epoch"]))
-    table = predictions_table(every, method_forecasts(module, every, step, name=name))
-    table.insert(2, "draw", np.repeat(np.arange(len(drawn)), len(test["t_s"])))
-    return table
+    draw = np.repeat(np.arange(len(drawn)), len(test["t_s"]))
+    return predictions_table(every, method_forecasts(module, every, step, name=name), draw=draw)
 
 
-def predictions_table(test: dict, forecasts: dict[str, np.ndarray], draw: int | None = None) -> pd.DataFrame:
-    """Return the predictions table: mission, t_s (and the noise draw), the true vector, then each method's vector."""
+def predictions_table(test: dict, forecasts: dict[str, np.ndarray], draw: np.ndarray | None = None) -> pd.DataFrame:
+    """Return the predictions table: mission, t_s (and each row's noise draw), the true vector, then each method's
+    vector."""
     table = {"mission": test["mission"], "t_s": test["t_s"]}
     if draw is not None:
-        table["draw"] = np.full(len(test["t_s"]), draw)
+        table["draw"] = draw
     table.update({c: test["target"][:, i].astype(np.float64) for i, c in enumerate(true_columns())})
     for name, v in forecasts.items():
         table.update({c: v[:, i] for i, c in enumerate(columns(name))})

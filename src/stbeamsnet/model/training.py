@@ -58,7 +58,7 @@ SETUPS = ("configured", "paper", "both")
 class TrainConfig:
     fold: str = "all"  # a test mission, or all
     seeds: tuple[int, ...] = (42, 43, 44)  # one model per seed; their mean forecast is the ensemble
-    seed: int | None = None  # the one seed of seeds this process trains (a DVC entry's); None: every seed
+    seed: int | None = None  # the one seed of seeds this process trains (train.seed=N); None: every seed
     export: str = "first"  # which seeds export the onboard model: first | every | none
     setup: str = "configured"  # configured: model.* and train.*; paper: paper_setup.* (the paper's row); both
     lr: float = 1e-3  # peak learning rate
@@ -154,7 +154,8 @@ def ridge_features(imu: torch.Tensor, dvl: torch.Tensor, intervals: int) -> torc
 
 class StepEMA(L.pytorch.callbacks.WeightAveraging):
     """The weights' exponential moving average, updated every step in one foreach kernel (AveragedModel's
-    multi_avg_fn); Lightning's EMAWeightAveraging loops over the tensors in Python, 1.6 s of a 30 s run."""
+    multi_avg_fn); Lightning's EMAWeightAveraging loops over the tensors in Python: 1.6 s of a configured run's 26.5 s
+    of fitting (cProfile, one thread)."""
 
     def __init__(self, decay: float):
         super().__init__(use_buffers=True, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(decay))

@@ -10,6 +10,7 @@ from stbeamsnet.data.split import Fold
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.training import TrainConfig
+from stbeamsnet.names import run_name
 from stbeamsnet.tuning.space import SpaceConfig
 
 
@@ -71,7 +72,7 @@ class TuningPaths:
             figures / "tuning_history.png",
             figures / "tuning_importance.png",
             tuning / "model",
-            Path(fold_metrics) / fold / f"seed{seed}.json",
+            Path(fold_metrics) / fold / f"{run_name(seed)}.json",
         )
 
 
