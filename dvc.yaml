@@ -166,6 +166,37 @@ stages:
       - ${paths.metrics}:
           cache: false
 
+  navigate:               # the position through the long outages: the EKF aided by each method, against the GT position
+    cmd: python -m pipeline.navigate ${CFG}
+    deps:
+      - ${paths.horizon}
+      - ${paths.fold_metrics}   # each run's Kalman filter constants (<run>.validation.json)
+      - ${paths.ingested}       # the GT position
+      - ${paths.dataset}        # the IMU of every outage step
+      - pipeline/navigate.py
+      - src/stbeamsnet/navigation
+      - src/stbeamsnet/evaluation
+      - src/stbeamsnet/data
+      - src/stbeamsnet/model
+      - src/stbeamsnet/frames.py
+      - src/stbeamsnet/recursion.py
+      - src/stbeamsnet/names.py
+      - src/stbeamsnet/tracking.py
+      - src/stbeamsnet/__init__.py
+      - src/stbeamsnet/config.py
+      - src/stbeamsnet/errors.py
+      - src/stbeamsnet/io.py
+      - pipeline/__init__.py
+    params:
+      - navigate
+      - horizon
+      - split.test_missions
+      - train.seeds
+      - paper_setup.seeds
+    metrics:
+      - ${paths.navigation}:
+          cache: false
+
   tune:                   # docs/tuning.md: a study inside tune.fold's training missions, scored once on its test mission
     cmd: python -m pipeline.tune ${CFG}
     deps:
@@ -237,6 +268,7 @@ stages:
     deps:
       - ${paths.metrics}
       - ${paths.horizon_metrics}
+      - ${paths.navigation}
       - ${paths.predictions}
       - ${paths.dataset}
       - ${paths.tuning}/summary.json        # the tune stage's outputs: the report comes last
@@ -285,6 +317,12 @@ stages:
           cache: false
       - ${paths.figures}/outage_distance.png:
           cache: false
+      - ${paths.figures}/reliability.png:
+          cache: false
+      - ${paths.figures}/navigation_error.png:
+          cache: false
+      - ${paths.figures}/navigation_plan.png:
+          cache: false
       - ${paths.figures}/traces:
           cache: false
 
@@ -321,3 +359,11 @@ plots:                    # `dvc plots show`: the report's CSVs, beside its figu
         reports/plots/outage_distance.csv: [st_beamsnet, ma, oracle]
       x_label: outage length [s]
       y_label: RMS along-track distance error [m]
+  - navigation_error:
+      title: Horizontal position error through the outages (the EKF aided by each method)
+      template: linear
+      x: horizon_s
+      y:
+        reports/plots/navigation_error.csv: [st_beamsnet, ma, ins, dvl]
+      x_label: time since the last DVL measurement [s]
+      y_label: RMS horizontal position error [m]

@@ -15,6 +15,7 @@ paths:
   fold_metrics: reports/fold_metrics
   horizon: reports/horizon
   horizon_metrics: reports/horizon.json
+  navigation: reports/navigation.json
   tuning: reports/tuning
   figures: reports/figures
 calibrate:
@@ -62,13 +63,18 @@ dataset:
     std_mps: 0.042
   levelling:
     tau_s: 30.0
-    dvl_age_s: 30
+    dvl_age_s: 60
     axes: []
 outage:
   period_s: 4
   length_s: 1
 horizon:
-  max_s: 30
+  max_s: 60
+navigate:
+  outage_s:
+  - 10
+  - 30
+  - 60
 split:
   test_missions:
   - Trajectory1

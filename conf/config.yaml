@@ -24,6 +24,7 @@ paths:
   fold_metrics: reports/fold_metrics
   horizon: reports/horizon              # <fold>.csv: forecasts of each test mission under long outages
   horizon_metrics: reports/horizon.json # RMSE and distance error against the outage horizon
+  navigation: reports/navigation.json   # the position through those outages, each method's EKF (navigate)
   tuning: reports/tuning
   figures: reports/figures
 
@@ -76,8 +77,11 @@ outage:
   length_s: 1             # consecutive missing epochs per outage (the paper: 1); longer ones are forecast
                           # recursively, each method's forecasts fed back as its history
 
-horizon:                  # long outages of every test mission, scored per step (train, evaluate, report)
-  max_s: 30               # outage length [DVL epochs = s at 1 Hz]; one starts every max_s + dataset.n_past epochs
+horizon:                  # long outages of every test mission, scored per step (train, evaluate, navigate, report)
+  max_s: 60               # outage length [DVL epochs = s at 1 Hz]; one starts every max_s + dataset.n_past epochs
+
+navigate:                 # the vehicle's position through those outages, an EKF aided by each method (navigate stage)
+  outage_s: [10, 30, 60]  # outage lengths scored: the first that many seconds of each long outage (<= horizon.max_s)
 
 split:
   test_missions: [Trajectory1, Trajectory2, Trajectory3, Trajectory4, Trajectory5, Trajectory6, Trajectory7, Trajectory8, Trajectory9]
@@ -126,7 +130,7 @@ train:
   val_draws: 3            # validation under this many noise draws (the dataset's, then fixed fresh ones)
   ema_decay: 0.98         # validate, keep and forecast the weights' moving average over the last ~50 steps (0: off)
   rollout: 0.1            # share of fit samples fed, from the 2nd epoch on, the model's own recursive forecasts as past vectors
-  rollout_s: ${horizon.max_s}  # the length of those rollouts' outages [epochs]
+  rollout_s: 30           # the length of those rollouts' outages [epochs]: chosen by validation at 30 (docs/verdict.md)
   rollout_weight: 0.5     # the loss weight of a rolled-out sample (a measured one's: 1): its target is several measured ones'
 
 paper_setup:              # "ST-BeamsNet (paper setup)": the paper's model and protocol, a row beside the configured one

@@ -28,6 +28,7 @@ def main(cfg) -> None:
         params=params,
         provenance=provenance(params, tracking.git_commit()),
         horizon_path=Path(cfg.paths.horizon_metrics),
+        navigation_path=Path(cfg.paths.navigation),
     )
     written = write_report(inputs, paths)
     mlflow_client, _, parent = tracking.pipeline_parent(
@@ -35,7 +36,16 @@ def main(cfg) -> None:
     )
     for path in (paths.markdown, paths.html, paths.comparison):
         mlflow_client.log_artifact(parent, str(path), "report")
-    for figure in (paths.density_figure, paths.improvement_figure, paths.horizon_figure, paths.distance_figure):
+    figures = (
+        paths.density_figure,
+        paths.improvement_figure,
+        paths.horizon_figure,
+        paths.distance_figure,
+        paths.reliability_figure,
+        paths.navigation_figure,
+        paths.plan_figure,
+    )
+    for figure in figures:
         if figure.exists():
             mlflow_client.log_artifact(parent, str(figure), "report/figures")
     mlflow_client.log_artifacts(parent, str(paths.traces), "report/figures/traces")

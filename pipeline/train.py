@@ -100,6 +100,7 @@ def main(cfg) -> None:
                     imu_len=settings.imu_intervals * cfg.ingest.window,
                     train_on=cfg.dataset.train_on,
                     horizon_s=horizon.max_s,
+                    window=cfg.ingest.window,
                     export=exports(settings, seed),
                 )
                 outputs = FoldOutputs.under(root, cfg.paths, name, seed, setup)

@@ -65,12 +65,12 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     params = yaml.safe_load((project / "params.yaml").read_text())
     folds, seeds = params["split"]["test_missions"], params["train"]["seeds"]
     paper_seeds = params["paper_setup"]["seeds"]
-    for stage in ["simulate", "ingest", "dataset", "split", "train", "evaluate", "tune", "report"]:
+    for stage in ["simulate", "ingest", "dataset", "split", "train", "evaluate", "navigate", "tune", "report"]:
         assert f"Running stage '{stage}'" in log
     assert "GPU available" in log and "litlogger" not in log  # Lightning's own lines, less its advert
     metrics = json.loads((project / "reports/metrics.json").read_text())
     assert sorted(metrics["folds"]) == sorted(folds)
-    methods = {"st_beamsnet", "st_beamsnet_ens", "st_beamsnet_paper", *BASELINES, "oracle"}
+    methods = {"st_beamsnet", "st_beamsnet_ens", "st_beamsnet_paper", *BASELINES, "kf", "oracle"}
     assert (
         set(metrics["overall"])
         == methods
@@ -78,11 +78,23 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
         == set(metrics["paper_protocol"]["overall"])
     )
     assert len(metrics["verdict"]["overall"]["st_beamsnet"]["per_seed_rmse"]) == len(seeds)
+    # Every method with a standard deviation is scored on it, its coverage a share of the rows.
+    sigma = metrics["uncertainty"]
+    assert set(sigma) == {"st_beamsnet", "st_beamsnet_paper", "ma", "kf"}
+    assert all(0 < s["coverage_68"]["pooled"] < s["coverage_95"]["pooled"] <= 1 for s in sigma.values())
     horizon = json.loads((project / "reports/horizon.json").read_text())
     assert horizon["steps"] == list(range(1, params["horizon"]["max_s"] + 1)) and horizon["nav_frame"]
     assert set(horizon["methods"]) == methods and sorted(horizon["folds"]) == sorted(folds)
+    # Every track through every outage length; on simulated missions the true DVL's floor is near zero.
+    nav = json.loads((project / "reports/navigation.json").read_text())
+    assert list(nav["tracks"]) == ["st_beamsnet", "st_beamsnet_paper", "ma", "ins", "dvl"]
+    longest = str(params["navigate"]["outage_s"][-1])
+    assert nav["tracks"]["dvl"][longest]["final_m"] < 0.2 * nav["tracks"]["ins"][longest]["final_m"]
+    assert nav["tracks"]["st_beamsnet"][longest]["outages"] == len(seeds) * nav["tracks"]["ins"][longest]["outages"]
     report = (project / "reports/report.md").read_text()
     assert "## Noise floor" in report and "## Longer outages" in report and "## What the error costs" in report
+    assert "## How sure each forecast is" in report and "figures/reliability.png" in report
+    assert "## Navigating through the outage" in report and "figures/navigation_plan.png" in report
     assert report.startswith(
         "# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, simulated missions)\n"
     )

@@ -24,6 +24,7 @@ from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows, 
 from stbeamsnet.data.samples import concat, save
 from stbeamsnet.data.split import fit_stats, fold_samples, make_folds
 from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, Tracking, run_fold
+from stbeamsnet.evaluation.kalman import measurement_variance
 from stbeamsnet.model.export import load_exported
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.runtime import OnnxForecast
@@ -63,6 +64,7 @@ def entry(tmp_path_factory):
         draws=1,
         draw_seed=42,
         imu_len=2 * WINDOW,
+        window=WINDOW,
     )
     outputs = FoldOutputs.under(folder, _Paths, "M1", 1)
     run_fold(samples, run, fit_stats(train["imu"], train["target"]), outputs, track, progress=False)
@@ -116,7 +118,7 @@ def test_the_run_has_its_model_registered_its_dataset_and_its_source(entry):
     mlflow.set_tracking_uri(uri)
     info = mlflow.models.get_model_info(f"models:/{NAME}@{tracking.BEST}")
     assert info.signature.inputs.input_names() == ["imu", "dvl"]
-    assert info.signature.outputs.input_names() == ["velocity", "flag"]
+    assert info.signature.outputs.input_names() == ["velocity", "std", "flag"]
     assert info.signature.inputs.inputs[0].shape == (-1, 2 * WINDOW, 9)  # acc, gyro, levelled acceleration
 
 
@@ -179,6 +181,14 @@ def test_mlflow_models_serve_answers_with_the_modules_forecast(entry, server):
     assert status == 200, answer
     np.testing.assert_allclose(np.array(answer["predictions"]["velocity"]), v[rows], rtol=0, atol=1e-5)
     assert answer["predictions"]["flag"] == flag[rows].tolist() and answer["predictions"]["flag"][:2] == [0, 0]
+    # The network's standard deviation is the validation missions' calibration at the first missing epoch; MA's
+    # (the flagged row) its own, from the noise model and the spread of its past vectors.
+    scales = json.loads(outputs.validation.read_text())["variance_scales"]
+    std = np.array(answer["predictions"]["std"])
+    np.testing.assert_allclose(std[:2], np.sqrt([scales["st_beamsnet"][0]] * 2), rtol=1e-5)
+    r = measurement_variance(NoiseConfig())
+    ma = np.sqrt((r + dvl[2].astype(np.float64).var(axis=0)) / 3 * np.asarray(scales["ma"][0]))
+    np.testing.assert_allclose(std[2], ma, rtol=1e-5)
     bad = dvl.copy()
     bad[0, 0, 0] = np.nan  # what model.ts refuses, the server refuses with its message
     status, answer = invoke(server, imu, bad)

@@ -20,6 +20,10 @@ train:
 paper_setup:
   model: {D: 16, h: 2, ffe: 32, b: 1, k: 1}
   train: {batch_size: 32, max_epochs: 2, patience: 1}
+horizon:                  # one outage of each 80 s mission
+  max_s: 30
+navigate:
+  outage_s: [10, 30]
 evaluate:
   noise_draws: 2
   bootstrap: 200

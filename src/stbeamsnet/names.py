@@ -1,8 +1,9 @@
 """The methods' names, labels and columns: the one registry every table, metric and figure reads.
 
 A predictions table has `mission, t_s, vx_true, vy_true, vz_true`, then `<method>_vx, _vy, _vz` for
-every method; the methods of a table are found from its columns, so a forecaster added to
-`evaluation.baselines` appears in the predictions, the metrics and the report without more code.
+every method, and `<method>_sx, _sy, _sz` (its standard deviation) for a method that gives one; the methods
+of a table are found from its columns, so a forecaster added to `evaluation.baselines` appears in the predictions,
+the metrics and the report without more code.
 """
 
 from __future__ import annotations
@@ -13,7 +14,10 @@ MODEL = "st_beamsnet"  # the network as configured (model.*, train.*), one forec
 ENSEMBLE = "st_beamsnet_ens"  # the mean of the seeds' forecasts
 PAPER = "st_beamsnet_paper"  # the network in the paper's setup (paper_setup.*)
 MA = "ma"  # the paper's reference: the moving average of the n past vectors
+KF = "kf"  # the INS/DVL Kalman filter (evaluation/kalman.py), fitted on each fold's fit missions
 ORACLE = "oracle"  # the noise floor, not a competitor
+INS = "ins"  # navigation: the INS alone through an outage (the navigate stage's unaided track)
+DVL = "dvl"  # navigation: aided by the true DVL vector, the floor the attitude and the frames leave
 NETWORKS = (MODEL, ENSEMBLE, PAPER)
 AXES = ("vx", "vy", "vz")
 LABELS = {
@@ -21,13 +25,21 @@ LABELS = {
     ENSEMBLE: "ST-BeamsNet (ensemble)",
     PAPER: "ST-BeamsNet (paper setup)",
     MA: "MA",
+    KF: "INS/DVL KF",
     ORACLE: "oracle",
+    INS: "INS only",
+    DVL: "true DVL (floor)",
 }
 
 
 def label(method: str) -> str:
     """Return a method's display name."""
     return LABELS.get(method, method)
+
+
+def track_label(track: str) -> str:
+    """Return a navigation track's display name: INS only, the true DVL's floor, or '<method>-aided'."""
+    return label(track) if track in (INS, DVL) else f"{label(track)}-aided"
 
 
 def true_columns() -> list[str]:
@@ -38,6 +50,11 @@ def true_columns() -> list[str]:
 def columns(method: str) -> list[str]:
     """Return the columns of a method's forecast: <method>_vx, _vy, _vz."""
     return [f"{method}_{a}" for a in AXES]
+
+
+def std_columns(method: str) -> list[str]:
+    """Return the columns of a method's forecast standard deviation per axis: <method>_sx, _sy, _sz."""
+    return [f"{method}_s{a[1]}" for a in AXES]
 
 
 def methods_of(table: pd.DataFrame) -> list[str]:

@@ -226,3 +226,50 @@ def improvement_figure(
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     return save(fig, path)
+
+
+def reliability_figure(curves: dict[str, dict[str, list[float]]], labels: dict[str, str], path: Path) -> Path:
+    """Write the reliability diagram: each method's observed coverage against the nominal level of its central
+    intervals, pooled over the axes; the diagonal is a calibrated forecast."""
+    fig, ax = plt.subplots(figsize=(4.6, 4.2))
+    ax.plot([0, 1], [0, 1], color="k", ls="--", lw=1, label="calibrated")
+    for i, (m, c) in enumerate(curves.items()):
+        ax.plot(c["nominal"], c["observed"], marker="o", ms=4, color=f"C{i}", label=labels[m])
+    ax.set_xlabel("nominal coverage of the central interval")
+    ax.set_ylabel("observed coverage on the test missions")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.suptitle("Reliability of the forecast standard deviation (one missing epoch)", fontsize=10)
+    fig.tight_layout()
+    return save(fig, path)
+
+
+def plan_figure(plan: dict, labels: dict[str, str], path: Path) -> Path:
+    """Write one outage in plan view (east right, north up): the GT path and each track with its 2-sigma
+    horizontal position ellipse every tenth of the outage and at its end."""
+    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    truth = np.asarray(plan["truth"])
+    ax.plot(truth[:, 1], truth[:, 0], color="k", lw=2, label="GT")
+    ax.plot([0], [0], "k^", ms=7)
+    t = np.linspace(0, 2 * np.pi, 60)
+    circle = np.stack([np.cos(t), np.sin(t)])  # (2, 60)
+    for i, (name, track) in enumerate(plan["tracks"].items()):
+        p, cov = np.asarray(track["position"]), np.asarray(track["cov"])
+        ax.plot(p[:, 1], p[:, 0], color=f"C{i}", lw=1.5, label=labels[name])
+        every = max(len(p) // 10, 1)
+        for j in [*range(every - 1, len(p) - 1, every), len(p) - 1]:
+            # 2 sigma: the root of the covariance applied to a circle of radius 2, in (north, east).
+            values, vectors = np.linalg.eigh(cov[j])
+            ellipse = vectors @ (2 * np.sqrt(np.maximum(values, 0))[:, None] * circle) + p[j][:, None]
+            ax.plot(ellipse[1], ellipse[0], color=f"C{i}", lw=0.7, alpha=0.6)
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.suptitle(f"One {len(truth)} s outage of {plan['fold']} (draw 0), with 2-sigma ellipses", fontsize=10)
+    fig.tight_layout()
+    return save(fig, path)

@@ -42,5 +42,5 @@ def recursion(
         rows = np.flatnonzero(step == j)
         if j > 0:
             history[rows] = np.concatenate([history[rows - 1, 1:], out[rows - 1, None]], axis=1)
-        out[rows] = forecaster({"imu": imu[rows], "dvl_past": history[rows], "row": rows})
+        out[rows] = forecaster({"imu": imu[rows], "dvl_past": history[rows], "row": rows, "step": step[rows]})
     return out, history

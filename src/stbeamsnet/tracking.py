@@ -139,7 +139,15 @@ def log_dataset(mlflow_client, run_id: str, folder: Path, context: str = "traini
         source=json.dumps({"uri": Path(folder).resolve().as_uri()}),
         profile=json.dumps({"digest": origin}),
     )
-    mlflow_client.log_inputs(run_id, datasets=[DatasetInput(dataset, tags=[InputTag(MLFLOW_DATASET_CONTEXT, context)])])
+    inputs = [DatasetInput(dataset, tags=[InputTag(MLFLOW_DATASET_CONTEXT, context)])]
+    try:
+        mlflow_client.log_inputs(run_id, datasets=inputs)
+    except Exception as err:
+        # The store gets or creates the dataset's row in two steps: two workers logging the same dataset at once
+        # collide on its key (PostgreSQL: UniqueViolation on dataset_pk), and the second try finds the row.
+        if "dataset_pk" not in str(err) and "UNIQUE constraint" not in str(err):
+            raise
+        mlflow_client.log_inputs(run_id, datasets=inputs)
 
 
 def register(uri: str, model_uri: str, name: str, tags: dict):

@@ -57,6 +57,7 @@ def train_entries(
             draws=draws,
             draw_seed=42,
             imu_len=2 * WINDOW,
+            window=WINDOW,
         )
         outputs = FoldOutputs.under(folder, _Paths, "M1", seed)
         outputs = FoldOutputs(

@@ -42,7 +42,7 @@ PATTERNS = [tuple(float(s) for s in p) for p in itertools.product((1, -1), repea
 @dataclass(frozen=True)
 class LevellingConfig:
     tau_s: float = 30.0  # time constant of the pull towards the accelerometer's gravity
-    dvl_age_s: int = 30  # epochs between the DVL vector used and the IMU sample (>= horizon.max_s)
+    dvl_age_s: int = 60  # epochs between the DVL vector used and the IMU sample (>= horizon.max_s)
     axes: tuple[int, ...] = ()  # signs of the IMU x, y, z axes against the DVL's; (): chosen from the data
 
 

@@ -4,8 +4,9 @@
 
 `batch` holds the rows to forecast: "imu" (N, L, C >= 6), the L IMU samples up to the missing DVL epoch;
 "dvl_past" (N, n, 3), oldest first, the n DVL vectors the method sees (the measured ones, then its
-own forecasts during a long outage); "row" (N,), the rows' indices in the scored samples. The
-network (evaluation.forecasts) and the noise-floor oracle (evaluation.horizon) are forecasters of the
+own forecasts during a long outage); "row" (N,), the rows' indices in the scored samples; "step" (N,),
+each row's step in its outage (0 at the first missing epoch). The network (evaluation.forecasts), the
+Kalman filter (evaluation.kalman) and the noise-floor oracle (evaluation.horizon) are forecasters of the
 same form. To add one, decorate a function with @baseline("name"): it joins BASELINES, which the train
 stage runs and the report compares, under that name.
 """

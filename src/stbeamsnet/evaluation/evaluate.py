@@ -19,12 +19,25 @@ import pandas as pd
 
 from stbeamsnet.errors import InputError
 from stbeamsnet.evaluation import uncertainty
+from stbeamsnet.evaluation.coverage import uncertain, uncertainty_metrics
 from stbeamsnet.evaluation.forecasts import table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.evaluation.metrics import speed_errors, speed_metrics
 from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import atomic_dir, write_json
-from stbeamsnet.names import ENSEMBLE, MA, MODEL, ORACLE, PAPER, columns, methods_of, run_name, true_columns
+from stbeamsnet.names import (
+    ENSEMBLE,
+    KF,
+    MA,
+    MODEL,
+    ORACLE,
+    PAPER,
+    columns,
+    methods_of,
+    run_name,
+    std_columns,
+    true_columns,
+)
 
 KEYS = ["mission", "t_s", "draw"]  # what identifies a row of a forecasts file
 
@@ -200,6 +213,7 @@ def evaluate(
     )
     metrics["paper_protocol"] = paper
     metrics["verdict"] = verdict(read, methods, cfg, seed)
+    metrics["uncertainty"] = uncertainty_metrics(sigma_tables(forecasts_dir, folds, seeds, paper_seeds))
     if validation_dir is not None:  # what a choice between configurations reads, never the figures above
         metrics["validation"] = validation_summary(validation_dir, folds, seeds, paper_seeds)
     with atomic_dir(predictions_dir) as tmp:
@@ -207,6 +221,21 @@ def evaluate(
             t.to_csv(tmp / f"{f}.csv", index=False, float_format="%.6f")
     write_json(metrics_path, metrics)
     return metrics
+
+
+def sigma_tables(folder: Path, folds: list[str], seeds: list[int], paper_seeds: list[int]) -> dict:
+    """Return {method: the folds' forecast tables} of the methods that give a standard deviation: a network's every
+    seed, any other method's from the first seed's files."""
+    out = {}
+    for fold in folds:
+        files = [(MODEL, forecast_file(folder, fold, s)) for s in seeds]
+        files += [(PAPER, forecast_file(folder, fold, s, "paper")) for s in paper_seeds]
+        for i, (network, path) in enumerate(files):
+            table = pd.read_csv(path)
+            for m in uncertain(table):
+                if m == network or (i == 0 and m not in (MODEL, PAPER)):
+                    out.setdefault(m, []).append(table)
+    return out
 
 
 def validation_summary(folder: Path, folds: list[str], seeds: list[int], paper_seeds: list[int]) -> dict:
@@ -224,8 +253,10 @@ def validation_summary(folder: Path, folds: list[str], seeds: list[int], paper_s
             missions |= set(scores["missions"])
             steps = scores["horizon"]["steps"]
             # The run's network, and MA once per fold and seed: beside the configured model's runs.
-            kept = [network, MA] if network == MODEL else [network]
+            kept = [network, MA, KF] if network == MODEL else [network]
             for method in kept:
+                if method not in scores["rmse_mps"]:  # KF: runs scored before it was a method
+                    continue
                 one.setdefault(method, []).append(scores["rmse_mps"][method])
                 long.setdefault(method, []).append(np.square(scores["horizon"]["rmse_mps"][method]))
     return {
@@ -258,13 +289,15 @@ def read_horizon(folder: Path, fold: str, seeds: list[int], paper_seeds: list[in
         if tables:
             per_setup[method] = tables
     base = per_setup[MODEL][0]
-    front_columns = [c for c in base.columns if c not in sum((columns(m) for m in methods_of(base)), [])]
-    out = {m: base[front_columns + columns(m)] for m in methods_of(base) if m not in (MODEL,)}
+    own = {m: [c for c in columns(m) + std_columns(m) if c in base] for m in methods_of(base)}
+    front_columns = [c for c in base.columns if c not in sum(own.values(), [])]
+    out = {m: base[front_columns + own[m]] for m in methods_of(base) if m not in (MODEL,)}
     ensemble = np.mean([t[columns(MODEL)].to_numpy() for t in per_setup[MODEL]], axis=0)
     out[ENSEMBLE] = pd.concat([base[front_columns], pd.DataFrame(ensemble, columns=columns(ENSEMBLE))], axis=1)
     for method, tables in per_setup.items():
+        kept = [c for c in columns(method) + std_columns(method) if c in tables[0]]
         out[method] = pd.concat(
-            [t[front_columns + columns(method)].assign(seed=i) for i, t in enumerate(tables)], ignore_index=True
+            [t[front_columns + kept].assign(seed=i) for i, t in enumerate(tables)], ignore_index=True
         )
     return out
 
@@ -296,6 +329,10 @@ def evaluate_horizon(
         "methods": {m: pooled[m]["methods"][m] for m in methods},
         "nav_frame": nav_frame,
         "folds": folds_out,
+        "uncertainty": uncertainty_metrics(
+            {m: [t[m] for t in read.values()] for m in methods if uncertain(next(iter(read.values()))[m])},
+            steps=pooled[MA]["steps"],
+        ),
     }
     write_json(out_path, out)
     return out

@@ -28,14 +28,16 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import Fold, fold_samples, newest_imu
 from stbeamsnet.errors import ConfigError
+from stbeamsnet.evaluation.coverage import calibrate, variance_scales
 from stbeamsnet.evaluation.forecasts import draw_predictions, horizon_table, table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
+from stbeamsnet.evaluation.kalman import KalmanFilter, fit_kalman, measurement_variance
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.io import atomic_file, write_json
 from stbeamsnet.model.export import export_onnx, export_torchscript, input_ranges
 from stbeamsnet.model.network import ModelConfig, check_config, raw_channels
 from stbeamsnet.model.training import TrainConfig, fit, forecast
-from stbeamsnet.names import MA, MODEL, run_name
+from stbeamsnet.names import KF, MA, MODEL, run_name
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,7 @@ class FoldRun:
     imu_len: int  # IMU samples the network sees (train.imu_intervals DVL intervals)
     train_on: str = "all"
     horizon_s: int = 30
+    window: int = 100  # IMU samples per DVL interval (ingest.window): the Kalman filter's propagation step
     export: bool = True  # write model.ts and model.onnx and register the MLflow model (train.export)
 
 
@@ -156,7 +159,10 @@ def run_fold(
         progress=progress,
         noise=run.noise,
     )
-    table = draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method)
+    kf = fold_kalman(samples, run, stats)
+    with one_thread():
+        validation, scales = validation_scores(module, samples, run, val_s, kf)
+    table = calibrate(draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method, kf), scales)
     with atomic_file(outputs.forecasts) as f:
         table.to_csv(f, index=False, float_format="%.6f")
     metrics = table_metrics(pd.read_csv(outputs.forecasts).drop(columns="draw"))
@@ -165,17 +171,18 @@ def run_fold(
     with one_thread():
         if outputs.horizon is not None:
             mission = newest_imu(select(samples, samples["mission"] == fold.test), run.imu_len)
-            long = horizon_table(module, mission, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method)
+            long = horizon_table(module, mission, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf)
+            long = calibrate(long, scales)
             with atomic_file(outputs.horizon) as f:
                 long.to_csv(f, index=False, float_format="%.6f")
             curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
-        val_v = forecast(module, val_s["imu"], val_s["dvl_past"])
-        checks = {"val.rmse_mps": speed_metrics(val_s["target"], val_v)["rmse"]}  # picks the best version
+        checks = {"val.rmse_mps": validation["rmse_mps"][run.method]}  # picks the best version
         if outputs.validation is not None:
-            write_json(outputs.validation, validation_scores(module, samples, run, val_s, checks["val.rmse_mps"]))
+            write_json(outputs.validation, validation)
         onnx_path = None
         if run.export:
             meta = {"fold": fold.name, "fit_missions": list(fold.fit), "seed": run.seed, "method": run.method}
+            meta["uncertainty"] = sigma_meta(scales, run)
             ranges = input_ranges(train_s["imu"], train_s["dvl_past"])
             export_torchscript(module, outputs.model_dir / "model.ts", meta, ranges=ranges)
             onnx_path = export_onnx(module, outputs.model_dir / "model.onnx", meta, ranges=ranges)
@@ -207,21 +214,52 @@ def run_fold(
     return metrics
 
 
-def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, rmse_mps: float) -> dict:
+def fold_kalman(samples: dict, run: FoldRun, stats: dict) -> KalmanFilter:
+    """Return the Kalman filter fitted on the fold's fit missions (their whole IMU windows, every epoch)."""
+    fit = select(samples, np.isin(samples["mission"], run.fold.fit))
+    period_s = float(np.median(fit["dt_s"])) / run.window
+    return fit_kalman(fit, run.noise, stats.get("axes", (1.0, 1.0, 1.0)), run.window, run.horizon_s, period_s)
+
+
+def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, kf: KalmanFilter) -> tuple[dict, dict]:
     """Return the validation missions' scores that choose between configurations: the network's and MA's speed
-    RMSE [m/s] at every validation epoch, and every method's speed RMSE per step of their long outages."""
+    RMSE [m/s] at every validation epoch, every method's speed RMSE per step of their long outages, the Kalman
+    filter's constants; and the variance scales (coverage.variance_scales) that calibrate the test forecasts."""
     missions = np.isin(samples["mission"], run.fold.val)
     long = newest_imu(select(samples, missions), run.imu_len)
-    table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method)
+    table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf)
     curves = horizon_metrics(table, nav_frame=False)
-    return {
+    scales = variance_scales(table)
+    one_epoch = {
+        run.method: forecast(module, val_s["imu"], val_s["dvl_past"]),
+        MA: val_s["dvl_past"].mean(axis=1),
+        KF: kf({"imu": val_s["imu"], "dvl_past": val_s["dvl_past"]}),
+    }
+    rmse = {m: speed_metrics(val_s["target"], v)["rmse"] for m, v in one_epoch.items()}
+    scores = {
         "missions": list(run.fold.val),
-        "rmse_mps": {run.method: rmse_mps, MA: speed_metrics(val_s["target"], val_s["dvl_past"].mean(axis=1))["rmse"]},
+        "rmse_mps": rmse,
         "horizon": {
             "steps": curves["steps"],
             "outages": curves["outages"],
             "rmse_mps": {m: v["rmse"] for m, v in curves["methods"].items()},
         },
+        "kf": kf.as_dict(),
+        "variance_scales": scales,
+    }
+    return scores, scales
+
+
+def sigma_meta(scales: dict, run: FoldRun) -> dict:
+    """Return what the exported files carry to give a forecast's standard deviation (runtime.OnnxForecast.sigma):
+    the network's per outage step and axis, and what MA's needs, all calibrated on the validation missions."""
+    return {
+        "sigma_mps": np.sqrt(scales[run.method]).tolist(),
+        "ma_scale": scales[MA],
+        "dvl_variance": measurement_variance(run.noise).tolist(),
+        "meaning": "sigma_mps[j]: the network's forecast's standard deviation per axis [m/s] at outage step j (0: "
+        "the first missing epoch), calibrated on the fold's validation missions; a flagged row (MA) gets "
+        "sqrt((dvl_variance + var(dvl)) / n * ma_scale[j])",
     }
 
 

@@ -17,9 +17,10 @@ from stbeamsnet.data.beams import NoiseConfig, redraw_past
 from stbeamsnet.data.dataset import draw_rng
 from stbeamsnet.evaluation.baselines import BASELINES, Forecaster
 from stbeamsnet.evaluation.horizon import long_outages, oracle
+from stbeamsnet.evaluation.kalman import KalmanFilter, measurement_variance
 from stbeamsnet.evaluation.metrics import speed_metrics
-from stbeamsnet.names import MODEL, ORACLE, columns, methods_of, true_columns
-from stbeamsnet.recursion import outage_steps, recursive_forecast
+from stbeamsnet.names import KF, MA, MODEL, ORACLE, columns, methods_of, std_columns, true_columns
+from stbeamsnet.recursion import outage_steps, recursion
 
 
 def network(module) -> Forecaster:
@@ -30,23 +31,48 @@ def network(module) -> Forecaster:
     return lambda batch: forecast(module, batch["imu"], batch["dvl_past"])
 
 
-def forecasters(module, test: dict, step: np.ndarray, name: str = MODEL) -> dict[str, Forecaster]:
+def forecasters(
+    module, test: dict, step: np.ndarray, name: str = MODEL, kf: KalmanFilter | None = None
+) -> dict[str, Forecaster]:
     """Return every method as a forecaster of the scored samples: the network (as `name`) first, the baselines,
-    the oracle last."""
-    return {name: network(module), **BASELINES, ORACLE: oracle(test, step)}
+    the Kalman filter when given, the oracle last."""
+    return {name: network(module), **BASELINES, **({KF: kf} if kf is not None else {}), ORACLE: oracle(test, step)}
 
 
-def method_forecasts(module, test: dict, step: np.ndarray | None = None, name: str = MODEL) -> dict[str, np.ndarray]:
-    """Return every method's forecasts (N, 3) of the test samples, the network first and the oracle last.
+def method_runs(
+    module,
+    test: dict,
+    step: np.ndarray | None = None,
+    name: str = MODEL,
+    kf: KalmanFilter | None = None,
+    noise: NoiseConfig | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Return every method's forecasts (N, 3) of the test samples, the network first and the oracle last, and the
+    standard deviation (N, 3) of those that give one, before calibration (evaluation/coverage.py):
+    - the network: 1, so that calibration makes it the validation missions' RMS error per step and axis;
+    - MA: the noise model's and the past vectors' spread, sqrt((R + var(past)) / n);
+    - the Kalman filter: its own variance.
 
     Samples of consecutive epochs form one outage, forecast recursively; `step` (each sample's step in
     its outage) defaults to the runs of consecutive epochs in `test`.
     """
     step = outage_steps(test["mission"], test["epoch"]) if step is None else step
-    return {
-        method: recursive_forecast(f, test["imu"], test["dvl_past"], step)
-        for method, f in forecasters(module, test, step, name).items()
-    }
+    r = measurement_variance(noise or NoiseConfig())
+    forecasts, stds = {}, {}
+    for method, f in forecasters(module, test, step, name, kf).items():
+        forecasts[method], history = recursion(f, test["imu"], test["dvl_past"], step)
+        if method == name:
+            stds[method] = np.ones_like(forecasts[method])
+        elif method == MA:
+            stds[method] = np.sqrt((r + history.var(axis=1)) / history.shape[1])
+        elif method == KF:
+            stds[method] = np.sqrt(f.variance({"dvl_past": history, "step": step}))
+    return forecasts, stds
+
+
+def method_forecasts(module, test: dict, step: np.ndarray | None = None, name: str = MODEL) -> dict[str, np.ndarray]:
+    """Return every method's forecasts (N, 3) of the test samples (method_runs), the network first."""
+    return method_runs(module, test, step, name)[0]
 
 
 def noise_draws(test: dict, noise: NoiseConfig, draws: int, seed: int) -> list[dict]:
@@ -72,23 +98,35 @@ def stacked(drawn: list[dict], step: np.ndarray) -> tuple[dict, np.ndarray]:
     return {k: np.concatenate([d[k] for d in drawn]) for k in drawn[0]}, np.tile(step, len(drawn))
 
 
-def draw_predictions(module, test: dict, noise: NoiseConfig, draws: int, seed: int, name: str = MODEL) -> pd.DataFrame:
+def draw_predictions(
+    module,
+    test: dict,
+    noise: NoiseConfig,
+    draws: int,
+    seed: int,
+    name: str = MODEL,
+    kf: KalmanFilter | None = None,
+) -> pd.DataFrame:
     """Return the predictions table of every method under each noise draw, one after the other, with a draw column."""
     drawn = noise_draws(test, noise, draws, seed)
     every, step = stacked(drawn, outage_steps(test["mission"], test["epoch"]))
     draw = np.repeat(np.arange(len(drawn)), len(test["t_s"]))
-    return predictions_table(every, method_forecasts(module, every, step, name=name), draw=draw)
+    return predictions_table(every, *method_runs(module, every, step, name, kf, noise), draw=draw)
 
 
-def predictions_table(test: dict, forecasts: dict[str, np.ndarray], draw: np.ndarray | None = None) -> pd.DataFrame:
+def predictions_table(
+    test: dict, forecasts: dict[str, np.ndarray], stds: dict[str, np.ndarray] | None = None, draw=None
+) -> pd.DataFrame:
     """Return the predictions table: mission, t_s (and each row's noise draw), the true vector, then each method's
-    vector."""
+    vector and, where `stds` has one, its standard deviation."""
     table = {"mission": test["mission"], "t_s": test["t_s"]}
     if draw is not None:
         table["draw"] = draw
     table.update({c: test["target"][:, i].astype(np.float64) for i, c in enumerate(true_columns())})
     for name, v in forecasts.items():
         table.update({c: v[:, i] for i, c in enumerate(columns(name))})
+        if stds and name in stds:
+            table.update({c: stds[name][:, i] for i, c in enumerate(std_columns(name))})
     return pd.DataFrame(table)
 
 
@@ -100,6 +138,7 @@ def horizon_table(
     draws: int = 1,
     seed: int = 0,
     name: str = MODEL,
+    kf: KalmanFilter | None = None,
 ) -> pd.DataFrame:
     """Return every method's forecasts of one mission's long outages: one row per noise draw, outage and step
     (1..max_s), with the interval, the GT attitude and the true vector of each step.
@@ -109,7 +148,7 @@ def horizon_table(
     outages = long_outages(mission_samples, max_s)
     drawn = noise_draws(outages, noise, draws, seed) if draws > 1 else [outages]
     every, step = stacked(drawn, outages["step"])
-    forecasts = predictions_table(every, method_forecasts(module, every, step, name))
+    forecasts = predictions_table(every, *method_runs(module, every, step, name, kf, noise))
     roll, pitch, yaw = every["attitude"].T
     front = pd.DataFrame(
         {

@@ -31,7 +31,7 @@ from stbeamsnet.recursion import Forecaster, outage_steps
 
 @dataclass(frozen=True)
 class HorizonConfig:
-    max_s: int = 30  # outage length of the horizon evaluation [DVL epochs, s at 1 Hz]
+    max_s: int = 60  # outage length of the horizon evaluation [DVL epochs, s at 1 Hz]
 
 
 def check_horizon(cfg: HorizonConfig) -> None:

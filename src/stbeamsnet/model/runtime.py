@@ -69,6 +69,20 @@ class OnnxForecast:
             raise ValueError("dvl holds NaN or inf: give the last valid vectors (or forecasts), not invalid epochs")
         return velocity, flag
 
+    def sigma(self, dvl: np.ndarray, flag: np.ndarray, step: int = 0) -> np.ndarray:
+        """Return the standard deviation (B, 3) [m/s] of the forecasts at outage step `step` (0: the first missing
+        epoch): the network's calibrated one (meta.json's uncertainty, from the validation missions), MA's where
+        the flag is not 0; raise ValueError for a file without it."""
+        spread = self.meta.get("uncertainty")
+        if spread is None:
+            raise ValueError("the file carries no calibrated standard deviation: export it again (dvc repro train)")
+        network = np.asarray(spread["sigma_mps"], np.float64)
+        ma_scale = np.asarray(spread["ma_scale"], np.float64)
+        j = min(step, len(network) - 1)
+        dvl = np.asarray(dvl, np.float64)
+        ma = np.sqrt((np.asarray(spread["dvl_variance"]) + dvl.var(axis=1)) / dvl.shape[1] * ma_scale[j])
+        return np.where(np.asarray(flag)[:, None] == 0, network[j], ma).astype(np.float32)
+
     def flags(self, imu: np.ndarray, dvl: np.ndarray) -> np.ndarray:
         """Return each row's flag (B,): 0 the network answers, else why MA does; raise on what MA cannot answer."""
         return self.forecast_flagged(imu, dvl)[1]

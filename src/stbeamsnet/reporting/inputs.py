@@ -54,6 +54,21 @@ class ReportPaths:
         return self.figures / "horizon_rmse.png"
 
     @property
+    def reliability_figure(self) -> Path:
+        """Return the path of the reliability diagram of the forecasts' standard deviations."""
+        return self.figures / "reliability.png"
+
+    @property
+    def navigation_figure(self) -> Path:
+        """Return the path of the position-error-against-time figure of the navigate stage."""
+        return self.figures / "navigation_error.png"
+
+    @property
+    def plan_figure(self) -> Path:
+        """Return the path of the plan view of one outage."""
+        return self.figures / "navigation_plan.png"
+
+    @property
     def distance_figure(self) -> Path:
         """Return the path of the distance-error-against-outage-length figure."""
         return self.figures / "outage_distance.png"
@@ -69,6 +84,7 @@ class Inputs:
     metrics: dict  # metrics.json
     predictions: dict[str, pd.DataFrame]  # fold (its test mission) -> predictions table
     horizon: dict | None = None  # reports/horizon.json
+    navigation: dict | None = None  # reports/navigation.json
     dataset: dict | None = None  # data/dataset/summary.json
     truth: dict[str, pd.DataFrame] | None = None  # mission -> t_s, speed at every epoch (the trace figures)
     tuning: dict | None = None  # reports/tuning/summary.json
@@ -109,6 +125,7 @@ def read_inputs(
     params: dict | None = None,
     provenance: dict | None = None,
     horizon_path: Path | None = None,
+    navigation_path: Path | None = None,
 ) -> Inputs:
     """Return the report's inputs; the horizon, dataset, tuning and calibration files may be missing."""
     metrics_path = Path(metrics_path)
@@ -131,6 +148,7 @@ def read_inputs(
         metrics=metrics,
         predictions=predictions,
         horizon=_optional_json(Path(horizon_path)) if horizon_path is not None else None,
+        navigation=_optional_json(Path(navigation_path)) if navigation_path is not None else None,
         dataset=_optional_json(Path(dataset_dir) / "summary.json"),
         truth=read_truth(Path(dataset_dir) / "samples.npz", list(metrics["folds"])),
         tuning=_optional_json(tuning_dir / "summary.json"),

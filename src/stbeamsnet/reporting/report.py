@@ -13,13 +13,15 @@ import pandas as pd
 
 from stbeamsnet.config import simulated_missions
 from stbeamsnet.io import atomic_dir, atomic_file, write_json
-from stbeamsnet.names import MA, MODEL, NETWORKS, ORACLE, label
+from stbeamsnet.names import MA, MODEL, NETWORKS, ORACLE, label, track_label
 from stbeamsnet.plots import (
     curves_figure,
     density_grid,
     error_density_figure,
     improvement_figure,
     kde,
+    plan_figure,
+    reliability_figure,
     speed,
     trace_figure,
 )
@@ -39,6 +41,7 @@ from stbeamsnet.reporting.sections import (
     table2,
     trace_section,
 )
+from stbeamsnet.reporting.spread import navigation_section, uncertainty_section
 
 
 def build(inputs: Inputs, figures: dict[str, Path], traces: dict[str, Path]) -> list[Block]:
@@ -66,6 +69,8 @@ def build(inputs: Inputs, figures: dict[str, Path], traces: dict[str, Path]) -> 
         + trace_section(traces)
         + horizon_section(inputs.horizon, names, figures.get("rmse"))
         + cost_section(inputs.horizon, names, figures.get("distance"))
+        + uncertainty_section(inputs.metrics, inputs.horizon, figures.get("reliability"))
+        + navigation_section(inputs.navigation, {k: figures[k] for k in ("navigation", "plan") if k in figures})
         + tuning_section(inputs)
         + data_section(inputs)
         + provenance_section(inputs.provenance)
@@ -104,11 +109,17 @@ def write_plot_data(inputs: Inputs, shown: list[str], folder: Path) -> dict[str,
             {f"{m}_position": c["position_rms_m"] for m, c in h["methods"].items() if "position_rms_m" in c}
         )
         frames["outage_distance"] = pd.DataFrame({"horizon_s": h["steps"], **distance})
+    if inputs.navigation is not None:
+        nav = inputs.navigation
+        frames["navigation"] = pd.DataFrame(
+            {"horizon_s": nav["steps"], **{m: t["curve_m"] for m, t in nav["tracks"].items()}}
+        )
     names = {
         "density": "error_density.csv",
         "speed": "speed.csv",
         "horizon_rmse": "horizon_rmse.csv",
         "outage_distance": "outage_distance.csv",
+        "navigation": "navigation_error.csv",
     }
     paths = {k: folder / names[k] for k in frames}
     with atomic_dir(folder) as tmp:
@@ -146,7 +157,24 @@ def write_horizon_figures(inputs: Inputs, paths: ReportPaths) -> dict[str, Path]
         paths.distance_figure,
         reference=ORACLE,
     )
-    return {"rmse": rmse, "distance": distance}
+    out = {"rmse": rmse, "distance": distance}
+    nav = inputs.navigation
+    if nav is not None:
+        curves = {m: t["curve_m"] for m, t in nav["tracks"].items()}
+        out["navigation"] = curves_figure(
+            nav["steps"],
+            [("RMS horizontal position error [m]", curves)],
+            {m: track_label(m) for m in curves},
+            "time since the last DVL measurement [s]",
+            "Position error through the outages, the EKF aided by each method",
+            paths.navigation_figure,
+            reference="dvl",
+        )
+        if nav.get("plan"):
+            out["plan"] = plan_figure(
+                nav["plan"], {m: track_label(m) for m in nav["plan"]["tracks"]}, paths.plan_figure
+            )
+    return out
 
 
 def write_figures(inputs: Inputs, paths: ReportPaths) -> tuple[dict[str, Path], dict[str, Path]]:
@@ -160,6 +188,9 @@ def write_figures(inputs: Inputs, paths: ReportPaths) -> tuple[dict[str, Path], 
             pooled_errors(inputs.predictions, shown), density_legend(stats, shown), paths.density_figure
         )
     }
+    curves = {m: s["reliability"] for m, s in inputs.metrics.get("uncertainty", {}).items()}
+    if curves:
+        figures["reliability"] = reliability_figure(curves, {m: label(m) for m in curves}, paths.reliability_figure)
     gains = verdict.fold_gains(inputs.metrics)
     if gains:
         figures["improvement"] = improvement_figure(gains, {m: label(m) for m in gains}, paths.improvement_figure)

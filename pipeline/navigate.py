@@ -1,0 +1,51 @@
+"""DVC stage `navigate`: reports/navigation.json, the vehicle's position through each test mission's long outages
+with the EKF aided by each method (or by nothing), scored against the GT position; logged to the parent run."""
+
+from pathlib import Path
+
+import hydra
+
+from stbeamsnet import tracking
+from stbeamsnet.config import plain, to_dataclass
+from stbeamsnet.data.samples import load
+from stbeamsnet.errors import one_line_errors
+from stbeamsnet.io import write_json
+from stbeamsnet.names import track_label
+from stbeamsnet.navigation.outages import NavigateConfig, check_navigate, navigation
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+@one_line_errors
+def main(cfg) -> None:
+    tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
+    nav = to_dataclass(NavigateConfig, cfg.navigate, "navigate")
+    check_navigate(nav, cfg.horizon.max_s)
+    out = navigation(
+        Path(cfg.paths.horizon),
+        Path(cfg.paths.fold_metrics),
+        Path(cfg.paths.ingested),
+        load(Path(cfg.paths.dataset) / "samples.npz"),
+        list(cfg.split.test_missions),
+        list(cfg.train.seeds),
+        list(cfg.paper_setup.seeds),
+        nav,
+    )
+    write_json(Path(cfg.paths.navigation), out)
+    mlflow_client, _, parent = tracking.pipeline_parent(
+        cfg.mlflow.tracking_uri, cfg.mlflow.experiment, plain(cfg), f"pipeline ({cfg.profile_name})"
+    )
+    scores = {t: {L: {k: v for k, v in s[L].items() if k != "nees_bounds"} for L in map(str, nav.outage_s)}
+              for t, s in out["tracks"].items()}  # fmt: skip
+    tracking.log_metrics(mlflow_client, parent, scores, prefix="navigate.")
+    mlflow_client.log_artifact(parent, cfg.paths.navigation)
+    mlflow_client.set_terminated(parent)
+    for track, s in out["tracks"].items():
+        print(
+            f"navigate: {track_label(track) + ':':32s}"
+            + ", ".join(f"{L} s {s[str(L)]['final_m']:.2f} m ({s[str(L)]['final_pct']:.1f} %)" for L in nav.outage_s)
+            + f", NEES at {nav.outage_s[-1]} s {s[str(nav.outage_s[-1])]['nees']:.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

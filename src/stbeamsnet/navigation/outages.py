@@ -1,0 +1,219 @@
+"""Navigating each test mission's long outages: every method's EKF track against the GT position.
+
+The train stage's long-outage tables (reports/horizon) give each method's velocity and standard deviation at
+every step of every outage and noise draw; the dataset gives the IMU of each step; the ingested missions the GT
+position, converted to a local NED frame at the last DVL epoch before each outage (pymap3d). Tracks:
+- INS only: the EKF unaided (the Kalman filter's own propagation, integrated);
+- <method>-aided: the EKF updated by that method's velocity with its variance, for every method that gives one
+  (the Kalman filter aside: it is the INS itself);
+- true DVL: updated by the clean DVL vector with the unit under test's variance, the floor left by the attitude
+  and the frames (near zero on simulated missions, where the GT attitude is exact).
+
+Scored for each outage length of navigate.outage_s, as the first that many seconds of every long outage: the
+final and RMS horizontal position error [m], the final one in % of the distance travelled, the velocity RMSE and
+the NEES of the horizontal position against its chi-square 95 % bounds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from stbeamsnet.data.samples import select
+from stbeamsnet.data.split import newest_imu
+from stbeamsnet.errors import ConfigError, InputError
+from stbeamsnet.evaluation.horizon import long_outages
+from stbeamsnet.evaluation.kalman import KalmanFilter
+from stbeamsnet.frames import rotation_nb
+from stbeamsnet.io import read_json
+from stbeamsnet.names import DVL, INS, KF, MA, MODEL, PAPER, columns, run_name, std_columns, true_columns
+from stbeamsnet.navigation.ekf import navigate
+
+GT_POSITION = ("gt_lat", "gt_lon", "gt_alt")  # [rad, rad, m], as ingested
+PLAN = (INS, MA, MODEL)  # the tracks of the plan view
+
+
+@dataclass(frozen=True)
+class NavigateConfig:
+    outage_s: tuple[int, ...] = (10, 30, 60)  # outage lengths scored [s at 1 Hz], each <= horizon.max_s
+
+
+def check_navigate(cfg: NavigateConfig, max_s: int) -> None:
+    """Raise ConfigError when an outage length is not inside the horizon's outages."""
+    bad = [s for s in cfg.outage_s if not 1 <= s <= max_s]
+    if not cfg.outage_s or bad:
+        raise ConfigError(
+            f"navigate.outage_s must be lengths between 1 and horizon.max_s={max_s} [s], got {list(cfg.outage_s)}"
+        )
+
+
+def gt_track(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Return an ingested mission's DVL epochs' times (T,) and GT latitude, longitude, altitude (T, 3)."""
+    table = pd.read_parquet(path)
+    missing = [c for c in GT_POSITION if c not in table]
+    if missing:
+        raise InputError(f"{path}: no GT position ({', '.join(missing)}): navigate needs it; rerun the ingest stage")
+    lla = table[list(GT_POSITION)].to_numpy(np.float64)
+    bad = np.flatnonzero(~np.isfinite(lla).all(axis=1))
+    if len(bad):
+        raise InputError(f"{path}: row {int(bad[0])}: GT position {lla[bad[0]].tolist()} is not finite")
+    return table["t_s"].to_numpy(np.float64), lla
+
+
+def local_ned(t_s: np.ndarray, lla: np.ndarray, t: np.ndarray, t0: np.ndarray) -> np.ndarray:
+    """Return the GT position (N, 3) at times t in the local NED frame at the GT position of times t0 [m]."""
+    import pymap3d
+
+    at = [np.column_stack([np.interp(x, t_s, lla[:, c]) for c in range(3)]) for x in (t, t0)]
+    return np.column_stack(pymap3d.geodetic2ned(*at[0].T, *at[1].T, deg=False))
+
+
+def by_outage(table: pd.DataFrame, names: list[str]) -> np.ndarray:
+    """Return the columns `names` of a long-outage table as (K, L, len(names)): K outage x draw, L steps."""
+    L = int(table["step"].max())
+    return table[names].to_numpy(np.float64).reshape(-1, L, len(names))
+
+
+def outage_imu(samples: dict, mission: str, max_s: int, per: int, table: pd.DataFrame) -> np.ndarray:
+    """Return the IMU interval (K, L, per, C) of every row of a mission's long-outage table (its draws share it)."""
+    mission_s = select(samples, samples["mission"] == mission)
+    long = long_outages(newest_imu(mission_s, per), max_s)
+    draws = int(table["draw"].max()) + 1 if "draw" in table else 1
+    t_s = np.tile(long["t_s"], draws)
+    if len(t_s) != len(table) or not np.allclose(t_s, table["t_s"].to_numpy()):
+        raise InputError(f"the long-outage table of {mission} is not of the dataset's outages; rerun the train stage")
+    imu = np.asarray(long["imu"], np.float64)
+    return np.tile(imu.reshape(-1, max_s, per, imu.shape[2]), (draws, 1, 1, 1))
+
+
+def tracks(table: pd.DataFrame, imu: np.ndarray, kf: KalmanFilter, truth: np.ndarray, methods: list[str]) -> dict:
+    """Return per track (INS, DVL, every method of `methods`) its EKF's position error (K, L, 3), its position
+    covariance (K, L, 3, 3) and its velocity error (K, L, 3) on one long-outage table."""
+    if not set(columns(KF) + std_columns(KF)) <= set(table.columns):
+        raise InputError("a long-outage table without the Kalman filter's forecast and sigma; rerun the train stage")
+    v_kf, s_kf = by_outage(table, columns(KF)), by_outage(table, std_columns(KF))
+    v_true = by_outage(table, true_columns())
+    attitude = by_outage(table, ["gt_roll", "gt_pitch", "gt_yaw"])
+    rotation = rotation_nb(*np.moveaxis(attitude, -1, 0))
+    dt_s = by_outage(table, ["dt_s"])[..., 0]
+    aiding = {INS: None, DVL: (v_true, np.broadcast_to(np.asarray(kf.r), v_true.shape))}
+    aiding.update({m: (by_outage(table, columns(m)), by_outage(table, std_columns(m)) ** 2) for m in methods})
+    out = {}
+    for name, aid in aiding.items():
+        z, z_var = aid if aid is not None else (None, None)
+        p, P, v, _ = navigate(kf, v_kf[:, 0], s_kf[:, 0] ** 2, imu, rotation, dt_s, z, z_var, white=name == DVL)
+        out[name] = {"error": p - truth, "cov": P, "v_error": v - v_true}
+    return out
+
+
+def mission_tracks(
+    table: pd.DataFrame, samples: dict, gt: tuple[np.ndarray, np.ndarray], kf: KalmanFilter, methods: list[str]
+) -> tuple[dict, np.ndarray]:
+    """Return `tracks` of one fold's long-outage table and the GT position (K, L, 3) they are scored against."""
+    L = int(table["step"].max())
+    imu = outage_imu(samples, str(table["mission"].iloc[0]), L, kf.per, table)
+    t = table["t_s"].to_numpy(np.float64)
+    first = by_outage(table, ["t_s", "dt_s"])[:, 0]
+    t0 = np.repeat(first[:, 0] - first[:, 1], L)  # the last DVL epoch before each outage
+    truth = local_ned(*gt, t, t0).reshape(-1, L, 3)
+    return tracks(table, imu, kf, truth, methods), truth
+
+
+def nees_bounds(k: int, dof: int = 2) -> list[float]:
+    """Return the two-sided 95 % bounds of the mean NEES over k outages of a consistent filter (chi-square)."""
+    from scipy import stats
+
+    return [float(stats.chi2.ppf(p, dof * k) / k) for p in (0.025, 0.975)]
+
+
+def horizontal_nees(error: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Return e_h^T P_hh^-1 e_h (K, L) of horizontal position errors (K, L, 3) and covariances (K, L, 3, 3)."""
+    e = error[..., :2]
+    return np.einsum("kli,kli->kl", e, np.linalg.solve(cov[..., :2, :2], e[..., None])[..., 0])
+
+
+def track_scores(t: dict[str, np.ndarray], lengths: tuple[int, ...]) -> dict:
+    """Return one track's position, velocity and NEES scores per outage length over its pooled outages, and its
+    RMS horizontal position error at every step."""
+    horizontal = np.linalg.norm(t["error"][..., :2], axis=2)  # (K, L)
+    nees = horizontal_nees(t["error"], t["cov"])
+    v2 = np.sum(t["v_error"] ** 2, axis=2)
+    out = {
+        str(L): {
+            "final_m": float(np.sqrt(np.mean(horizontal[:, L - 1] ** 2))),
+            "rms_m": float(np.sqrt(np.mean(horizontal[:, :L] ** 2))),
+            "final_pct": float(100 * np.mean(horizontal[:, L - 1] / np.maximum(t["distance"][:, L - 1], 1e-9))),
+            "velocity_rmse_mps": float(np.sqrt(np.mean(v2[:, :L]))),
+            "nees": float(np.mean(nees[:, L - 1])),
+            "nees_bounds": nees_bounds(len(horizontal)),
+            "outages": len(horizontal),
+        }
+        for L in lengths
+    }
+    return {**out, "curve_m": np.sqrt(np.mean(horizontal**2, axis=0)).tolist()}
+
+
+def travelled(truth: np.ndarray) -> np.ndarray:
+    """Return the horizontal distance travelled (K, L) from each outage's start to each step [m]."""
+    steps = np.diff(np.concatenate([np.zeros_like(truth[:, :1]), truth], axis=1)[..., :2], axis=1)
+    return np.cumsum(np.linalg.norm(steps, axis=2), axis=1)
+
+
+def navigation(
+    horizon_dir: Path,
+    validation_dir: Path,
+    ingested_dir: Path,
+    samples: dict,
+    folds: list[str],
+    seeds: list[int],
+    paper_seeds: list[int],
+    cfg: NavigateConfig,
+) -> dict:
+    """Return the navigation scores of every fold's long outages (module docstring), the plan view of the first
+    fold's first outage and the position error against time of every track."""
+    runs = [(MODEL, run_name(s)) for s in seeds] + [(PAPER, run_name(s, "paper")) for s in paper_seeds]
+    pooled, plan = {}, None
+    for fold in folds:
+        for i, (network, name) in enumerate(runs):
+            path = Path(horizon_dir) / fold / f"{name}.csv"
+            scores_path = Path(validation_dir) / fold / f"{name}.validation.json"
+            for p in (path, scores_path):
+                if not p.exists():
+                    raise InputError(f"{p}: missing; run the train stage (dvc repro train) for fold {fold}")
+            table = pd.read_csv(path)
+            constants = read_json(scores_path).get("kf")
+            if constants is None:
+                raise InputError(f"{scores_path}: no Kalman filter constants; rerun the train stage")
+            kf = KalmanFilter(**{k: tuple(v) if isinstance(v, list) else v for k, v in constants.items()})
+            methods = [network] if i > 0 else [network, MA]
+            gt = gt_track(Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet")
+            out, truth = mission_tracks(table, samples, gt, kf, methods)
+            if i > 0:
+                out = {network: out[network]}
+            elif plan is None:
+                plan = plan_view(out, truth, fold)
+            for track, values in out.items():
+                pooled.setdefault(track, []).append({**values, "distance": travelled(truth)})
+    merged = {t: {k: np.concatenate([v[k] for v in parts]) for k in parts[0]} for t, parts in pooled.items()}
+    order = [m for m in (MODEL, PAPER, MA, INS, DVL) if m in merged]
+    return {
+        "outage_s": list(cfg.outage_s),
+        "steps": list(range(1, merged[INS]["error"].shape[1] + 1)),
+        "tracks": {t: track_scores(merged[t], cfg.outage_s) for t in order},
+        "plan": plan,
+    }
+
+
+def plan_view(out: dict, truth: np.ndarray, fold: str) -> dict:
+    """Return the first outage's GT path and the PLAN tracks with their horizontal position covariances."""
+    view = {"fold": fold, "truth": truth[0, :, :2].tolist(), "tracks": {}}
+    for name in PLAN:
+        if name in out:
+            view["tracks"][name] = {
+                "position": (truth[0, :, :2] + out[name]["error"][0, :, :2]).tolist(),
+                "cov": out[name]["cov"][0, :, :2, :2].tolist(),
+            }
+    return view

@@ -1,0 +1,112 @@
+"""The report's section on forecast uncertainty: how well each method's standard deviation covers its error."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from stbeamsnet.names import label, track_label
+from stbeamsnet.reporting.numbers import fmt
+from stbeamsnet.reporting.render import Block, heading, image, table, text
+
+STEPS = ("1", "10", "30", "60")  # the outage steps the goal names, those the horizon has
+
+
+def uncertainty_section(metrics: dict, horizon: dict | None, figure: Path | None) -> list[Block]:
+    """Return the uncertainty section: coverage, NLL, CRPS and sharpness at one missing epoch, the coverage at a
+    few steps of the long outages, and the reliability diagram."""
+    blocks = [heading("How sure each forecast is: coverage of its standard deviation")]
+    one = metrics.get("uncertainty")
+    if not one:
+        return blocks + [text("No uncertainty scores in `metrics.json`: rerun the train and evaluate stages.")]
+    blocks.append(
+        text(
+            "Each method's per-axis standard deviation: the Kalman filter's own variance, MA's from the noise model "
+            "and the spread of its past vectors, the network's a constant; each then scaled per outage step and axis "
+            "to the fold's validation missions (a variance scale, never the test mission). A calibrated forecast "
+            "covers 68.3 % and 95.4 % of the errors with its 1 and 2 sigma intervals. NLL and CRPS (`scoringrules`) "
+            "are per axis and averaged; lower is better for both, and for the sharpness (the mean sigma) at equal "
+            "coverage."
+        )
+    )
+    rows = [
+        [
+            label(m),
+            fmt(100 * s["coverage_68"]["pooled"], 1),
+            fmt(100 * s["coverage_95"]["pooled"], 1),
+            fmt(s["nll"]["pooled"], 3),
+            fmt(s["crps_mps"]["pooled"], 4),
+            fmt(s["sharpness_mps"]["pooled"], 4),
+        ]
+        for m, s in one.items()
+    ]
+    header = ["method", "68 % coverage [%]", "95 % coverage [%]", "NLL", "CRPS [m/s]", "sharpness [m/s]"]
+    blocks.append(table(header, rows))
+    long = (horizon or {}).get("uncertainty")
+    if long:
+        steps = [s for s in STEPS if any(s in v for v in long.values())]
+        cells = [
+            [label(m)]
+            + [
+                f"{fmt(100 * v[s]['coverage_68']['pooled'], 0)} / {fmt(100 * v[s]['coverage_95']['pooled'], 0)}"
+                if s in v
+                else "-"
+                for s in steps
+            ]
+            for m, v in long.items()
+        ]
+        blocks.append(text("Through the long outages: 68 % / 95 % coverage [%] at a few steps, pooled over the axes."))
+        blocks.append(table(["method"] + [f"step {s}" for s in steps], cells))
+    if figure is not None:
+        blocks.append(image(figure, "Observed against nominal coverage of the central intervals, one missing epoch."))
+    return blocks
+
+
+def navigation_section(nav: dict | None, figures: dict[str, Path]) -> list[Block]:
+    """Return the navigation section: every track's position error at each outage length, its NEES, the error
+    against time and one outage in plan view."""
+    blocks = [heading("Navigating through the outage")]
+    if nav is None:
+        return blocks + [text("No navigation scores (`reports/navigation.json`); the navigate stage writes them.")]
+    tracks = nav["tracks"]
+    blocks.append(
+        text(
+            "An EKF of the position (local NED at the last DVL epoch) and the body velocity through each long "
+            "outage, started from the INS/DVL Kalman filter's solution. Unaided it is the INS alone; aided, each "
+            "method's velocity updates it with that method's calibrated variance. The true DVL row is aided by the "
+            "clean DVL vector: the floor that the attitude and the frames leave. Scored against the GT position "
+            "over every outage, noise draw and (for a network) seed: the RMS horizontal error at the end of the "
+            "outage, also in % of the distance travelled (the mean of each outage's ratio), the RMS over the "
+            "outage, the velocity RMSE (3-D) and the mean NEES of the horizontal position with its chi-square "
+            '95 % bounds (2 degrees of freedom per outage). "vs INS" and "vs MA" are the reductions of the '
+            "final error against the INS alone and the MA-aided EKF."
+        )
+    )
+    rows = []
+    for L in map(str, nav["outage_s"]):
+        ins, ma = tracks.get("ins", {}).get(L), tracks.get("ma", {}).get(L)
+        for m, s in tracks.items():
+            cell = s[L]
+            low, high = cell["nees_bounds"]
+            rows.append(
+                [
+                    L,
+                    track_label(m),
+                    fmt(cell["final_m"], 2),
+                    fmt(cell["final_pct"], 2),
+                    fmt(cell["rms_m"], 2),
+                    fmt(cell["velocity_rmse_mps"], 3),
+                    f"{fmt(cell['nees'], 2)} ({fmt(low, 2)} .. {fmt(high, 2)})",
+                    fmt(100 * (1 - cell["final_m"] / ins["final_m"]), 1) if ins else "-",
+                    fmt(100 * (1 - cell["final_m"] / ma["final_m"]), 1) if ma else "-",
+                ]
+            )
+    header = ["outage [s]", "track", "final [m]", "final [% of distance]", "RMS [m]", "velocity RMSE [m/s]"]
+    header += ["NEES (95 % bounds)", "vs INS [%]", "vs MA [%]"]
+    blocks.append(table(header, rows))
+    if "navigation" in figures:
+        blocks.append(
+            image(figures["navigation"], "RMS horizontal position error against the time since the last DVL.")
+        )
+    if "plan" in figures:
+        blocks.append(image(figures["plan"], "One outage in plan view: GT, the INS alone and two aided EKFs."))
+    return blocks

@@ -1,0 +1,94 @@
+"""The navigation EKF: perfect aiding tracks the GT position, the INS alone and an aided track are consistent
+(NEES inside its chi-square bounds), and a persistent forecast error is not taken for white noise."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from stbeamsnet.errors import InputError
+from stbeamsnet.evaluation.kalman import KalmanFilter
+from stbeamsnet.frames import rotation_nb
+from stbeamsnet.navigation.ekf import navigate
+from stbeamsnet.navigation.outages import gt_track, horizontal_nees, nees_bounds
+
+PER = 10
+
+
+def circle(K: int, L: int, speed: float = 2.0, rate: float = 0.02):
+    """Return a vehicle turning at `rate` [rad/s] at constant body velocity: rotation (K, L, 3, 3), its body
+    velocity (K, L, 3) and its exact position (K, L, 3) at the epochs 1..L s after the start (0 at t = 0)."""
+    t = np.arange(1, L + 1, dtype=np.float64)
+    yaw = rate * t
+    rotation = np.broadcast_to(rotation_nb(0 * t, 0 * t, yaw), (K, L, 3, 3))
+    v = np.broadcast_to([speed, 0.0, 0.0], (K, L, 3))
+    north, east = speed / rate * np.sin(yaw), speed / rate * (1 - np.cos(yaw))
+    return rotation, v, np.broadcast_to(np.stack([north, east, 0 * t], axis=1), (K, L, 3))
+
+
+def still_imu(K: int, L: int) -> np.ndarray:
+    """Return IMU intervals (K, L, PER, 9) that carry a body velocity unchanged."""
+    return np.zeros((K, L, PER, 9))
+
+
+def test_perfect_aiding_tracks_the_gt_position():
+    K, L = 3, 60
+    rotation, v, truth = circle(K, L)
+    kf = KalmanFilter((1e-4,) * 3, (1e-3,) * 3, (1e-4,) * 3, (1.0, 1.0, 1.0), 0.1, PER)
+    p, _, v_out, _ = navigate(
+        kf, v[:, 0] + 0.3, np.full((K, 3), 0.1), still_imu(K, L), rotation, np.ones((K, L)), v, np.full((K, L, 3), 1e-8)
+    )
+    assert np.abs(v_out - v).max() < 1e-6
+    # 120 m around an arc: only the first interval's Euler step and the trapezoid's chords are off.
+    assert np.linalg.norm(p - truth, axis=2).max() < 0.05
+
+
+def test_the_ins_alone_is_consistent_when_its_errors_follow_its_model():
+    rng = np.random.default_rng(0)
+    K, L = 4000, 30
+    q, beta = 1e-3, 2e-4
+    kf = KalmanFilter((1e-3,) * 3, (q,) * 3, (beta,) * 3, (1.0, 1.0, 1.0), 0.1, PER)
+    rotation, v, truth = circle(K, L)
+    var0 = np.full((K, 3), 4e-3)
+    # The INS velocity's error: the start's, a random walk of q, and a constant of beta per interval.
+    walk = np.cumsum(np.concatenate([np.zeros((K, 1, 3)), rng.normal(0, np.sqrt(q), (K, L - 1, 3))], axis=1), axis=1)
+    constant = rng.normal(0, np.sqrt(beta), (K, 1, 3)) * np.arange(L)[None, :, None]
+    error = rng.normal(0, np.sqrt(4e-3), (K, 1, 3)) + walk + constant
+    imu = still_imu(K, L)
+    imu[:, 1:, :, 6:9] = np.diff(error, axis=1)[:, :, None, :] / (PER * 0.1)  # the IMU carries the error along
+    p, P, _, _ = navigate(kf, v[:, 0] + error[:, 0], var0, imu, rotation, np.ones((K, L)))
+    nees = horizontal_nees(p - truth, P)
+    # Modelled as a random walk of the same variance, the constant's correlation is off: within 25 % at the end.
+    assert np.mean(nees[:, 9]) == pytest.approx(2.0, rel=0.25)
+    assert np.mean(nees[:, -1]) == pytest.approx(2.0, rel=0.25)
+
+
+def test_a_persistent_forecast_error_is_a_state_not_white_noise():
+    rng = np.random.default_rng(1)
+    K, L = 4000, 30
+    kf = KalmanFilter((1e-3,) * 3, (4e-3,) * 3, (0.0,) * 3, (1.0, 1.0, 1.0), 0.1, PER)
+    rotation, v, truth = circle(K, L)
+    sigma = 0.05  # the forecast is off by one constant vector for the whole outage
+    z = v + rng.normal(0, sigma, (K, 1, 3))
+    z_var = np.full((K, L, 3), sigma**2)
+    ins_error = np.cumsum(rng.normal(0, np.sqrt(4e-3), (K, L, 3)), axis=1)  # var0 = q, then q per interval
+    imu = still_imu(K, L)
+    imu[:, 1:, :, 6:9] = np.diff(ins_error, axis=1)[:, :, None, :] / (PER * 0.1)
+    args = (kf, v[:, 0] + ins_error[:, 0], np.full((K, 3), 4e-3), imu, rotation, np.ones((K, L)), z, z_var)
+    p, P, _, _ = navigate(*args)
+    low, high = nees_bounds(K)
+    assert low < np.mean(horizontal_nees(p - truth, P)[:, -1]) < high
+    # Taken for white noise it is sure of what it does not know.
+    p_white, P_white, _, _ = navigate(*args, white=True)
+    assert np.mean(horizontal_nees(p_white - truth, P_white)[:, -1]) > 5
+
+
+def test_a_mission_without_gt_position_is_refused(tmp_path):
+    path = tmp_path / "M1.parquet"
+    pd.DataFrame({"t_s": [0.0, 1.0], "gt_lat": [0.6, 0.6], "gt_alt": [0.0, 0.0]}).to_parquet(path)
+    with pytest.raises(InputError, match=r"M1.parquet: no GT position \(gt_lon\): navigate needs it"):
+        gt_track(path)
+    pd.DataFrame({"t_s": [0.0, 1.0], "gt_lat": [0.6, np.nan], "gt_lon": [0.5, 0.5], "gt_alt": [0.0, 0.0]}).to_parquet(
+        path
+    )
+    with pytest.raises(InputError, match=r"M1.parquet: row 1: GT position \[nan, 0.5, 0.0\] is not finite"):
+        gt_track(path)
