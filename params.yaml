@@ -42,6 +42,7 @@ ingest:
   dvl_zero_mps: 0.01
   moving_speed_mps: 0.3
   dvl_max_jump_mps: 1.5
+  max_stale_s: 3.0
   max_frozen_s: 2.0
   max_saturated_s: 0.2
   acc_norm_interval_range_mps2:

@@ -24,6 +24,7 @@ from stbeamsnet.data.validity import (
     fault_counts,
     gyro_gt_ratios,
     imu_findings,
+    runs,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,12 +55,19 @@ def mission_flags(folder: Path, cfg: IngestConfig) -> tuple[dict, dict]:
     stats = {
         "min DVL speed [m/s]": float(np.linalg.norm(v[ok], axis=1).min()),
         "max jump [m/s]": float(np.linalg.norm(np.diff(v, axis=0), axis=1)[ok[1:] & ok[:-1]].max()),
+        "longest DVL repeat [s]": float(longest_repeat(t_dvl, v, ok)),
         "longest constant [s]": float(longest),
         "most at extreme [s]": at_extreme * dt,
         "mean ACC norm per interval [m/s^2]": f"{norm.min():.2f} .. {norm.max():.2f}",
         "gyro/GT ratio": f"{min(ratios):.2f} .. {max(ratios):.2f}" if ratios else "-",
     }
     return flags, stats
+
+
+def longest_repeat(t: np.ndarray, v: np.ndarray, ok: np.ndarray) -> float:
+    """Return the longest time one valid DVL vector was repeated exactly [s] (0 when none ever is)."""
+    same = ok[1:] & ok[:-1] & (v[1:] == v[:-1]).all(axis=1)
+    return max((t[last + 1] - t[first] for first, last in runs(same)), default=0.0)
 
 
 def main() -> int:
@@ -77,6 +85,7 @@ def main() -> int:
     thresholds = {
         "min DVL speed [m/s]": f"zero below {cfg.dvl_zero_mps}",
         "max jump [m/s]": f"jump above {cfg.dvl_max_jump_mps}",
+        "longest DVL repeat [s]": f"stale from {cfg.max_stale_s}",
         "longest constant [s]": f"frozen above {cfg.max_frozen_s}",
         "most at extreme [s]": f"saturated above {cfg.max_saturated_s}",
         "mean ACC norm per interval [m/s^2]": f"inside {list(cfg.acc_norm_interval_range_mps2)}",

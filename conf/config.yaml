@@ -50,6 +50,7 @@ ingest:                   # every threshold passes the nine real Snapir logs
   dvl_zero_mps: 0.01      # |DVL| below this while the GT speed exceeds moving_speed_mps is a zero report (real: 0.83 min)
   moving_speed_mps: 0.3
   dvl_max_jump_mps: 1.5   # change per epoch from the last valid epoch that no vehicle makes (real: 0.79)
+  max_stale_s: 3.0        # a DVL vector repeated exactly for this long is a stale output (real: never repeated)
   # Faulty IMU channels refuse the mission, naming the file, the channel and the lines
   max_frozen_s: 2.0       # a channel exactly constant for longer is frozen (real: 0.29 s)
   max_saturated_s: 0.2    # a channel at exactly its extreme value for longer in all is saturated (real: 0.03 s)

@@ -5,7 +5,7 @@ from pathlib import Path
 import hydra
 
 from stbeamsnet.config import to_dataclass
-from stbeamsnet.data.ingest import IngestConfig, ingest
+from stbeamsnet.data.ingest import IngestConfig, ignored, ingest
 from stbeamsnet.data.validity import invalid_summary
 from stbeamsnet.errors import one_line_errors
 
@@ -16,6 +16,9 @@ def main(cfg) -> None:
     invalid = ingest(Path(cfg.data.raw_dir), Path(cfg.paths.ingested), to_dataclass(IngestConfig, cfg.ingest, "ingest"))
     print(f"ingest: {len(invalid)} missions from {cfg.data.raw_dir} to {cfg.paths.ingested}")
     print(f"ingest: invalid DVL epochs per mission, masked as outages: {invalid_summary(invalid)}")
+    extra = ignored(Path(cfg.data.raw_dir))
+    if extra:
+        print(f"ingest: columns not read (not in the layout): {extra}")
 
 
 if __name__ == "__main__":

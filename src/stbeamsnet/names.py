@@ -13,17 +13,20 @@ import pandas as pd
 MODEL = "st_beamsnet"  # the network as configured (model.*, train.*), one forecast per training seed
 ENSEMBLE = "st_beamsnet_ens"  # the mean of the seeds' forecasts
 PAPER = "st_beamsnet_paper"  # the network in the paper's setup (paper_setup.*)
+COMBINED = "st_beamsnet_ma"  # the network and MA combined per outage step (evaluation/combination.py), per seed
 MA = "ma"  # the paper's reference: the moving average of the n past vectors
 KF = "kf"  # the INS/DVL Kalman filter (evaluation/kalman.py), fitted on each fold's fit missions
 ORACLE = "oracle"  # the noise floor, not a competitor
 INS = "ins"  # navigation: the INS alone through an outage (the navigate stage's unaided track)
 DVL = "dvl"  # navigation: aided by the true DVL vector, the floor the attitude and the frames leave
-NETWORKS = (MODEL, ENSEMBLE, PAPER)
+NETWORKS = (MODEL, ENSEMBLE, COMBINED, PAPER)
+SEEDED = {MODEL: (MODEL, COMBINED), PAPER: (PAPER,)}  # the methods of each setup's runs, one per seed
 AXES = ("vx", "vy", "vz")
 LABELS = {
     MODEL: "ST-BeamsNet",
     ENSEMBLE: "ST-BeamsNet (ensemble)",
     PAPER: "ST-BeamsNet (paper setup)",
+    COMBINED: "ST-BeamsNet + MA",
     MA: "MA",
     KF: "INS/DVL KF",
     ORACLE: "oracle",

@@ -10,7 +10,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stbeamsnet.data.ingest import WINDOW_CHANNELS, IngestConfig, imu_window_array, ingest, read_mission, window_columns
+from stbeamsnet.data.ingest import (
+    WINDOW_CHANNELS,
+    IngestConfig,
+    ignored,
+    imu_window_array,
+    ingest,
+    read_mission,
+    window_columns,
+)
 from stbeamsnet.data.rawfiles import DVL_COLUMNS, GT_COLUMNS, IMU_COLUMNS, list_missions
 from stbeamsnet.errors import ConfigError, RawLogError
 
@@ -328,7 +336,6 @@ BAD = [
         IMU1,
         "line 1: missing column 'ACC Y [m/s^2]' (found 'ACC Y [m/s2]')",
     ),
-    ("extra column", mutate_add_column, DVL1, f"line 1: unexpected column 'Temp [C]'; expected exactly {DVL_HEADER}"),
     (
         "duplicate column",
         lambda f: mutate_header(f, DVL1, "DVL Z [m/s]", "DVL Y [m/s]"),
@@ -526,6 +533,33 @@ def test_crlf_and_byte_order_mark_are_read(tmp_path):
         p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes().replace(b"\n", b"\r\n"))
     want = read_mission(write_mission(tmp_path / "plain"), IngestConfig())
     pd.testing.assert_frame_equal(read_mission(folder, IngestConfig()), want)
+
+
+def test_columns_beyond_the_layout_are_not_read_and_are_named(tmp_path):
+    folder = write_mission(tmp_path)
+    mutate_add_column(folder)  # a DVL temperature after the velocity
+    p = folder / IMU1
+    rows = lines(p)
+    write_lines(p, [rows[0].replace("Time [s],", "status,Time [s],")] + ["ok," + r for r in rows[1:]])
+    set_cell(p, 7, 0, "")  # an empty cell of an unread column is no error
+    want = read_mission(write_mission(tmp_path / "plain"), IngestConfig())
+    pd.testing.assert_frame_equal(read_mission(folder, IngestConfig()), want)
+    assert ignored(tmp_path) == "Trajectory1 IMU: status; Trajectory1 DVL: Temp [C]"
+    assert ignored(tmp_path / "plain") == ""
+    set_cell(folder / DVL1, 4, 2, "abc")  # a bad cell of a read column is still named, in its column
+    with pytest.raises(RawLogError, match="line 4: non-numeric value 'abc' in column 'DVL Y"):
+        read_mission(folder, IngestConfig())
+
+
+def test_blank_lines_at_a_files_end_are_not_rows(tmp_path):
+    folder = write_mission(tmp_path)
+    (folder / IMU1).write_text((folder / IMU1).read_text() + "\n\n  \n")
+    (folder / DVL1).write_bytes((folder / DVL1).read_bytes().replace(b"\n", b"\r\n") + b"\r\n")
+    want = read_mission(write_mission(tmp_path / "plain"), IngestConfig())
+    pd.testing.assert_frame_equal(read_mission(folder, IngestConfig()), want)
+    mutate_insert_line(folder, DVL1, 6, "")  # one before data is still refused
+    with pytest.raises(RawLogError, match="line 6: empty line"):
+        read_mission(folder, IngestConfig())
 
 
 # ---------------------------------------------------------------- the real logs

@@ -61,6 +61,15 @@ def edit(path: Path, rows, columns, value) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+def freeze(path: Path, rows, source: int) -> None:
+    """Give data rows `rows` the velocity cells of row `source`, as a DVL whose output stopped updating."""
+    lines = path.read_text().splitlines()
+    cells = lines[source + 1].split(",")[1:4]
+    for r in rows:
+        lines[r + 1] = ",".join(lines[r + 1].split(",")[:1] + cells)
+    path.write_text("\n".join(lines) + "\n")
+
+
 def edit_frame(path: Path, change) -> None:
     df = pd.read_csv(path)
     change(df)
@@ -110,6 +119,14 @@ DVL_FAULTS = [
         "(dvl_zero_mps=0.01, moving_speed_mps=0.3); 30 invalid DVL epochs in all (zero 30)",
     ),
     (
+        "stale output",
+        lambda p: freeze(p, range(150, 170), 149),
+        range(150, 170),
+        "stale",
+        "lines 152-171: 20 DVL epochs with the vector (1.81, -0.0919, -0.0212) m/s of line 151 repeated exactly for "
+        "20.1 s, max_stale_s=3.0: a stale DVL output; 20 invalid DVL epochs in all (stale 20)",
+    ),
+    (
         "one-epoch jump",
         lambda p: edit(p, [150], (1,), shift(3.0)),
         [150],
@@ -147,6 +164,10 @@ BENIGN_DVL = [
     ("a 1 m/s change in one epoch", lambda p: edit(p, [150], (1,), shift(1.0))),
     ("one zero component", lambda p: edit(p, range(200, 230), (3,), "0.0")),
     ("mm resolution", lambda p: edit(p, range(0, 400), XYZ, lambda c: f"{float(c):.3f}")),
+    (
+        "a vector repeated for 2 s",
+        lambda p: freeze(p, [150, 151], 149),
+    ),
 ]
 
 
@@ -270,7 +291,7 @@ def test_benign_imu_variants_are_accepted_as_before(mission, change):
 def test_masked_epochs_are_never_a_target_a_past_vector_or_scored(mission, tmp_path):
     edit(mission / DVL, range(100, 120), XYZ, "-32.768")  # 20 s of bottom lock lost
     counts = ingest(mission.parent, tmp_path / "ingested", IngestConfig())
-    assert counts == {f"Trajectory{K}": {"nan": 0, "sentinel": 20, "zero": 0, "jump": 0}}
+    assert counts == {f"Trajectory{K}": {"nan": 0, "sentinel": 20, "zero": 0, "stale": 0, "jump": 0}}
     dataset, outage = DatasetConfig(), OutageConfig()
     summary = make_dataset(tmp_path / "ingested", tmp_path / "dataset", dataset, outage, seed=42, window=100)
     samples = load(tmp_path / "dataset" / "samples.npz")

@@ -124,3 +124,5 @@ def test_the_validation_scores_read_the_validation_mission_alone(tmp_path):
     assert set(curves) >= {"st_beamsnet", "ma", "oracle"} and scores["horizon"]["outages"] >= 1
     assert all(len(c) == len(scores["horizon"]["steps"]) == 30 for c in curves.values())
     assert curves["ma"][-1] > curves["ma"][0]  # a forecast held through the outage drifts from the truth
+    w = np.asarray(scores["combination_weights"])  # ST-BeamsNet + MA's weights: of the validation mission too
+    assert w.shape == (30, 3) and ((0 <= w) & (w <= 1)).all()

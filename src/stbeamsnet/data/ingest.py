@@ -22,7 +22,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from stbeamsnet.data.rawfiles import DVL_COLUMNS, GT_COLUMNS, IMU_COLUMNS, list_missions, mission_files, read_csv
+from stbeamsnet.data.rawfiles import (
+    DVL_COLUMNS,
+    GT_COLUMNS,
+    IMU_COLUMNS,
+    ignored_columns,
+    list_missions,
+    mission_files,
+    read_csv,
+)
 from stbeamsnet.data.validity import (
     check_dvl,
     dvl_motion_faults,
@@ -56,6 +64,7 @@ class IngestConfig:
     dvl_zero_mps: float = 0.01  # |DVL| below this while the GT speed exceeds moving_speed_mps is a zero report
     moving_speed_mps: float = 0.3
     dvl_max_jump_mps: float = 1.5  # a larger change per epoch from the last valid epoch; real logs: 0.79 at most
+    max_stale_s: float = 3.0  # a DVL vector repeated exactly for this long is a stale output; real logs: no repeat
     # Faulty IMU channels (validity.py): the mission is refused.
     max_frozen_s: float = 2.0  # a channel exactly constant for longer is frozen; real logs: 0.29 s at most
     max_saturated_s: float = 0.2  # a channel at exactly its extreme value for longer in all; real logs: 0.03 s
@@ -142,6 +151,19 @@ def ingest(raw_dir: Path, out_dir: Path, cfg: IngestConfig) -> dict[str, dict[st
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     return {name: fault_counts(table["dvl_fault"]) for name, table in tables}
+
+
+def ignored(raw_dir: Path) -> str:
+    """Return one line of the columns each mission's files hold beyond the layout's ('' when none):
+    'Trajectory3 DVL: Temp [C]; ...'."""
+    layout = {"IMU": IMU_COLUMNS, "DVL": DVL_COLUMNS, "GT": GT_COLUMNS}
+    parts = []
+    for name, folder in list_missions(Path(raw_dir)):
+        for kind, path in mission_files(folder).items():
+            extra = ignored_columns(path, layout[kind])
+            if extra:
+                parts.append(f"{name} {kind}: {', '.join(extra)}")
+    return "; ".join(parts)
 
 
 # ---------------------------------------------------------------- content checks

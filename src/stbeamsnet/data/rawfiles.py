@@ -2,7 +2,8 @@
 
 A raw folder holds missions `TrajectoryK/` with `IMU_trajectoryK.csv` (~100 Hz), `DVL_trajectoryK.csv`
 (~1 Hz) and `GT_trajectoryK.csv` (~1 Hz). Every problem raises RawLogError with a one-line message
-naming the file and, where there is one, the line.
+naming the file and, where there is one, the line. Columns beyond the layout's are not read (`ignored_columns`
+names them), and blank lines at a file's end are not rows.
 """
 
 from __future__ import annotations
@@ -100,7 +101,8 @@ def read_csv(path: Path, columns: list[str], may_be_missing: tuple[str, ...] = (
 
     Cells of the `may_be_missing` columns may be empty, NaN or infinite (an invalid measurement, which
     the caller judges); they come back as NaN or inf. A line with fewer fields than the header is
-    still refused, whichever its columns.
+    still refused, whichever its columns. Other columns of the header are not read; blank lines at the
+    end are dropped (a logger's or an editor's), a blank line before data is refused.
     """
     header = _read_header(path, columns)
     try:
@@ -113,11 +115,12 @@ def read_csv(path: Path, columns: list[str], may_be_missing: tuple[str, ...] = (
         raise RawLogError(path, f"unreadable CSV: {err}") from None
     except UnicodeDecodeError as err:
         raise RawLogError(path, f"not UTF-8 text ({err.reason} at byte {err.start})") from None
+    df = df.iloc[: len(df) - _trailing_blank_lines(path)]
     if len(df) == 0:
         raise RawLogError(path, "header only, no data rows")
 
     bad = np.zeros(len(df), dtype=bool)
-    for name in header:
+    for name in columns:
         if not pd.api.types.is_numeric_dtype(df[name]):
             coerced = pd.to_numeric(df[name], errors="coerce")
             bad |= (coerced.isna() & df[name].notna()).to_numpy()
@@ -130,7 +133,7 @@ def read_csv(path: Path, columns: list[str], may_be_missing: tuple[str, ...] = (
     bad |= ~finite.all(axis=1)
     if bad.any():
         row = int(np.argmax(bad))
-        raise RawLogError(path, _diagnose(_line_text(path, row + 2), header), row + 2)
+        raise RawLogError(path, _diagnose(_line_text(path, row + 2), header, columns), row + 2)
     for line, fields in _field_counts(path, gaps + 2):
         if fields < len(header):  # pandas reads a truncated line as missing cells
             raise RawLogError(path, f"truncated line: {fields} of {len(header)} fields", line)
@@ -146,8 +149,25 @@ def read_csv(path: Path, columns: list[str], may_be_missing: tuple[str, ...] = (
     return values
 
 
+def ignored_columns(path: Path, columns: list[str]) -> list[str]:
+    """Return the columns of a file's header that the layout does not name, which read_csv does not read."""
+    return [name for name in _read_header(path, columns) if name not in columns]
+
+
+def _trailing_blank_lines(path: Path) -> int:
+    """Return how many lines at the end of a text file hold nothing but white space."""
+    with open(path, encoding="utf-8-sig", newline=None) as f:
+        lines = f.read().split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()  # the last line's own line ending
+    n = 0
+    while n < len(lines) - 1 and not lines[-1 - n].strip():
+        n += 1
+    return n
+
+
 def _read_header(path: Path, columns: list[str]) -> list[str]:
-    """Return the header's column names, refusing an empty file and a missing, misspelt or extra column."""
+    """Return the header's column names, refusing an empty file and a missing, misspelt or repeated column."""
     if not path.is_file():
         raise RawLogError(path, "file missing")
     try:
@@ -172,9 +192,6 @@ def _read_header(path: Path, columns: list[str]) -> list[str]:
             near = difflib.get_close_matches(name, [h for h in header if h not in columns], n=1, cutoff=0.6)
             hint = f" (found '{near[0]}')" if near else ""
             raise RawLogError(path, f"missing column '{name}'{hint}", 1)
-    extra = [name for name in header if name not in columns]
-    if extra:
-        raise RawLogError(path, f"unexpected column '{extra[0]}'; expected exactly {','.join(columns)}", 1)
     return header
 
 
@@ -197,14 +214,16 @@ def _field_counts(path: Path, lines: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-def _diagnose(text: str, header: list[str]) -> str:
-    """Return what is wrong with a data line that did not parse to finite numbers."""
+def _diagnose(text: str, header: list[str], columns: list[str]) -> str:
+    """Return what is wrong with a data line whose layout columns did not parse to finite numbers."""
     if not text.strip():
         return "empty line"
     fields = next(csv.reader([text]))
     if len(fields) < len(header):
         return f"truncated line: {len(fields)} of {len(header)} fields"
     for name, field in zip(header, fields):
+        if name not in columns:
+            continue
         s = field.strip()
         if s == "":
             return f"empty cell in column '{name}'"

@@ -2,7 +2,8 @@
 
 A DVL that loses bottom lock keeps reporting epochs, with empty or NaN cells, its output format's
 invalid-measurement sentinel (-32768 mm/s in Teledyne RDI's PD0/PD4/PD6 outputs, -32.768 once in m/s),
-a zero vector while the vehicle moves, or a value no vehicle reaches within one epoch. Those epochs are
+a zero vector while the vehicle moves, its last vector again and again (a stale output: a measured velocity
+never repeats to the last digit for long), or a value no vehicle reaches within one epoch. Those epochs are
 real outages: the ingested table marks them (`dvl_valid`, `dvl_fault`; the vector is NaN) and the dataset
 stage never makes one a target, a measured past vector or a scored epoch, and drops every window that
 would need one. `ingest.invalid_dvl=refuse` refuses such a mission instead.
@@ -26,7 +27,7 @@ import pandas as pd
 from stbeamsnet.data.rawfiles import IMU_COLUMNS
 from stbeamsnet.errors import InputError, RawLogError
 
-DVL_FAULTS = ("nan", "sentinel", "zero", "jump")  # the order of the checks; an epoch gets the first that fails
+DVL_FAULTS = ("nan", "sentinel", "zero", "stale", "jump")  # the order of the checks; an epoch gets the first that fails
 IMU_CHECKS = ("frozen", "saturated", "acc_norm", "gyro_gt")
 GT_ANGLES = {"roll": 7, "pitch": 8, "yaw": 9}  # GT column of the attitude angle each gyro axis turns
 
@@ -46,13 +47,27 @@ def dvl_value_faults(v: np.ndarray, sentinels: tuple[float, ...], tol: float) ->
 
 
 def dvl_motion_faults(t: np.ndarray, v: np.ndarray, fault: np.ndarray, gt_speed: np.ndarray, cfg) -> np.ndarray:
-    """Return `fault` with 'zero' (a zero vector while the GT speed says the vehicle moves) and 'jump' added."""
+    """Return `fault` with 'zero' (a zero vector while the GT speed says the vehicle moves), 'stale' and 'jump'
+    added."""
     fault = fault.copy()
     ok = fault == ""
     speed = np.linalg.norm(np.where(ok[:, None], v, 0.0), axis=1)
     fault[ok & (speed < cfg.dvl_zero_mps) & (gt_speed > cfg.moving_speed_mps)] = "zero"
+    fault[stale(t, v, fault == "", cfg.max_stale_s)] = "stale"  # before the jumps: a stale vector is no reference
     fault[jumps(t, v, fault == "", cfg.dvl_max_jump_mps)] = "jump"
     return fault
+
+
+def stale(t: np.ndarray, v: np.ndarray, ok: np.ndarray, max_stale_s: float) -> np.ndarray:
+    """Return True for the epochs that repeat the vector of the valid epoch before them exactly, in a run that
+    holds one vector for max_stale_s or longer (from the epoch that measured it to its last repeat)."""
+    repeat = np.zeros(len(t), dtype=bool)
+    repeat[1:] = ok[1:] & ok[:-1] & (v[1:] == v[:-1]).all(axis=1)
+    out = np.zeros(len(t), dtype=bool)
+    for first, last in runs(repeat):
+        if t[last] - t[first - 1] >= max_stale_s:
+            out[first : last + 1] = True
+    return out
 
 
 def jumps(t: np.ndarray, v: np.ndarray, ok: np.ndarray, max_jump_mps: float, anchor_n: int = 5) -> np.ndarray:
@@ -139,6 +154,11 @@ def _dvl_problem(dvl: np.ndarray, fault: np.ndarray, first: int, last: int, gt_s
         return (
             f"a zero vector while the GT speed is {gt_speed[first : last + 1].min():.3g} m/s or more "
             f"(dvl_zero_mps={cfg.dvl_zero_mps}, moving_speed_mps={cfg.moving_speed_mps})"
+        )
+    if kind == "stale":
+        return (
+            f"the vector {_vector(dvl[first - 1, 1:4])} m/s of line {first + 1} repeated exactly for "
+            f"{dvl[last, 0] - dvl[first - 1, 0]:.3g} s, max_stale_s={cfg.max_stale_s}: a stale DVL output"
         )
     before = np.flatnonzero(fault[:first] == "")
     prev = f" from {_vector(dvl[before[-1], 1:4])}" if len(before) else ""

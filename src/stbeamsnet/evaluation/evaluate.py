@@ -26,12 +26,14 @@ from stbeamsnet.evaluation.metrics import speed_errors, speed_metrics
 from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import atomic_dir, write_json
 from stbeamsnet.names import (
+    COMBINED,
     ENSEMBLE,
     KF,
     MA,
     MODEL,
     ORACLE,
     PAPER,
+    SEEDED,
     columns,
     methods_of,
     run_name,
@@ -79,13 +81,14 @@ def read_fold(folder: Path, fold: str, seeds: list[int], paper_seeds: list[int])
                 raise InputError(
                     f"{folder / fold}: the seeds' forecasts are of different epochs; rerun its train stages"
                 )
-        stacked[method] = np.stack([t[columns(method)].to_numpy() for t in group])
+        for seeded in SEEDED[method]:
+            if seeded in methods_of(group[0]):
+                stacked[seeded] = np.stack([t[columns(seeded)].to_numpy() for t in group])
     networks = {MODEL: stacked[MODEL][0], ENSEMBLE: stacked[MODEL].mean(axis=0)}
-    if PAPER in stacked:
-        networks[PAPER] = stacked[PAPER][0]
+    networks.update({m: stacked[m][0] for m in (COMBINED, PAPER) if m in stacked})
     parts = [base[KEYS + true_columns()]]
     parts += [pd.DataFrame(v, columns=columns(m)) for m, v in networks.items()]
-    parts += [base[columns(m)] for m in methods_of(base) if m != MODEL]
+    parts += [base[columns(m)] for m in methods_of(base) if m not in SEEDED[MODEL]]
     return Forecasts(pd.concat(parts, axis=1), stacked)
 
 
@@ -233,7 +236,7 @@ def sigma_tables(folder: Path, folds: list[str], seeds: list[int], paper_seeds: 
         for i, (network, path) in enumerate(files):
             table = pd.read_csv(path)
             for m in uncertain(table):
-                if m == network or (i == 0 and m not in (MODEL, PAPER)):
+                if m in SEEDED[network] or (i == 0 and m not in (*SEEDED[MODEL], *SEEDED[PAPER])):
                     out.setdefault(m, []).append(table)
     return out
 
@@ -253,9 +256,9 @@ def validation_summary(folder: Path, folds: list[str], seeds: list[int], paper_s
             missions |= set(scores["missions"])
             steps = scores["horizon"]["steps"]
             # The run's network, and MA once per fold and seed: beside the configured model's runs.
-            kept = [network, MA, KF] if network == MODEL else [network]
+            kept = [*SEEDED[MODEL], MA, KF] if network == MODEL else [network]
             for method in kept:
-                if method not in scores["rmse_mps"]:  # KF: runs scored before it was a method
+                if method not in scores["rmse_mps"]:  # KF, COMBINED: runs scored before they were methods
                     continue
                 one.setdefault(method, []).append(scores["rmse_mps"][method])
                 long.setdefault(method, []).append(np.square(scores["horizon"]["rmse_mps"][method]))
@@ -291,14 +294,15 @@ def read_horizon(folder: Path, fold: str, seeds: list[int], paper_seeds: list[in
     base = per_setup[MODEL][0]
     own = {m: [c for c in columns(m) + std_columns(m) if c in base] for m in methods_of(base)}
     front_columns = [c for c in base.columns if c not in sum(own.values(), [])]
-    out = {m: base[front_columns + own[m]] for m in methods_of(base) if m not in (MODEL,)}
+    out = {m: base[front_columns + own[m]] for m in methods_of(base) if m not in SEEDED[MODEL]}
     ensemble = np.mean([t[columns(MODEL)].to_numpy() for t in per_setup[MODEL]], axis=0)
     out[ENSEMBLE] = pd.concat([base[front_columns], pd.DataFrame(ensemble, columns=columns(ENSEMBLE))], axis=1)
-    for method, tables in per_setup.items():
-        kept = [c for c in columns(method) + std_columns(method) if c in tables[0]]
-        out[method] = pd.concat(
-            [t[front_columns + kept].assign(seed=i) for i, t in enumerate(tables)], ignore_index=True
-        )
+    for setup, tables in per_setup.items():
+        for method in [m for m in SEEDED[setup] if m in methods_of(tables[0])]:
+            kept = [c for c in columns(method) + std_columns(method) if c in tables[0]]
+            out[method] = pd.concat(
+                [t[front_columns + kept].assign(seed=i) for i, t in enumerate(tables)], ignore_index=True
+            )
     return out
 
 
@@ -310,7 +314,8 @@ def evaluate_horizon(
     `nav_frame`: the GT attitude is exact (simulated missions), so the horizontal position error is meaningful.
     """
     read = {f: read_horizon(horizon_dir, f, seeds, paper_seeds) for f in folds}
-    order = [MODEL, ENSEMBLE, PAPER] + [m for m in next(iter(read.values())) if m not in (MODEL, ENSEMBLE, PAPER)]
+    first = (MODEL, ENSEMBLE, COMBINED, PAPER)
+    order = [*first] + [m for m in next(iter(read.values())) if m not in first]
     methods = [m for m in order if m in next(iter(read.values()))]
     pooled = {
         m: horizon_metrics(pd.concat([t[m] for t in read.values()], ignore_index=True), nav_frame) for m in methods

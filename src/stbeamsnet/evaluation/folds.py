@@ -28,6 +28,7 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import Fold, fold_samples, newest_imu
 from stbeamsnet.errors import ConfigError
+from stbeamsnet.evaluation.combination import combination_weights, combine
 from stbeamsnet.evaluation.coverage import calibrate, variance_scales
 from stbeamsnet.evaluation.forecasts import draw_predictions, horizon_table, table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
@@ -37,7 +38,7 @@ from stbeamsnet.io import atomic_file, write_json
 from stbeamsnet.model.export import export_onnx, export_torchscript, input_ranges
 from stbeamsnet.model.network import ModelConfig, check_config, raw_channels
 from stbeamsnet.model.training import TrainConfig, fit, forecast
-from stbeamsnet.names import KF, MA, MODEL, run_name
+from stbeamsnet.names import COMBINED, KF, MA, MODEL, run_name
 
 
 @dataclass(frozen=True)
@@ -162,7 +163,8 @@ def run_fold(
     kf = fold_kalman(samples, run, stats)
     with one_thread():
         validation, scales = validation_scores(module, samples, run, val_s, kf)
-    table = calibrate(draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method, kf), scales)
+    table = draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method, kf)
+    table = calibrate(combined(table, validation), scales)
     with atomic_file(outputs.forecasts) as f:
         table.to_csv(f, index=False, float_format="%.6f")
     metrics = table_metrics(pd.read_csv(outputs.forecasts).drop(columns="draw"))
@@ -172,7 +174,7 @@ def run_fold(
         if outputs.horizon is not None:
             mission = newest_imu(select(samples, samples["mission"] == fold.test), run.imu_len)
             long = horizon_table(module, mission, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf)
-            long = calibrate(long, scales)
+            long = calibrate(combined(long, validation), scales)
             with atomic_file(outputs.horizon) as f:
                 long.to_csv(f, index=False, float_format="%.6f")
             curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
@@ -228,6 +230,8 @@ def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, kf: Kalm
     missions = np.isin(samples["mission"], run.fold.val)
     long = newest_imu(select(samples, missions), run.imu_len)
     table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf)
+    weights = combination_weights(table) if run.method == MODEL else None
+    table = combine(table, weights) if weights is not None else table
     curves = horizon_metrics(table, nav_frame=False)
     scales = variance_scales(table)
     one_epoch = {
@@ -235,6 +239,9 @@ def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, kf: Kalm
         MA: val_s["dvl_past"].mean(axis=1),
         KF: kf({"imu": val_s["imu"], "dvl_past": val_s["dvl_past"]}),
     }
+    if weights is not None:  # step 1's weight, as on the test mission
+        w = np.asarray(weights[0])
+        one_epoch[COMBINED] = w * one_epoch[MODEL] + (1 - w) * one_epoch[MA]
     rmse = {m: speed_metrics(val_s["target"], v)["rmse"] for m, v in one_epoch.items()}
     scores = {
         "missions": list(run.fold.val),
@@ -247,7 +254,15 @@ def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, kf: Kalm
         "kf": kf.as_dict(),
         "variance_scales": scales,
     }
+    if weights is not None:
+        scores["combination_weights"] = weights
     return scores, scales
+
+
+def combined(table: pd.DataFrame, validation: dict) -> pd.DataFrame:
+    """Return a configured run's table with ST-BeamsNet + MA added by the validation missions' weights."""
+    weights = validation.get("combination_weights")
+    return combine(table, weights) if weights is not None else table
 
 
 def sigma_meta(scales: dict, run: FoldRun) -> dict:

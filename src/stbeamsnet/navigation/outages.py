@@ -29,7 +29,20 @@ from stbeamsnet.evaluation.horizon import long_outages
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.frames import rotation_nb
 from stbeamsnet.io import read_json
-from stbeamsnet.names import DVL, INS, KF, MA, MODEL, PAPER, columns, run_name, std_columns, true_columns
+from stbeamsnet.names import (
+    COMBINED,
+    DVL,
+    INS,
+    KF,
+    MA,
+    MODEL,
+    PAPER,
+    SEEDED,
+    columns,
+    run_name,
+    std_columns,
+    true_columns,
+)
 from stbeamsnet.navigation.ekf import navigate
 
 GT_POSITION = ("gt_lat", "gt_lon", "gt_alt")  # [rad, rad, m], as ingested
@@ -188,17 +201,18 @@ def navigation(
             if constants is None:
                 raise InputError(f"{scores_path}: no Kalman filter constants; rerun the train stage")
             kf = KalmanFilter(**{k: tuple(v) if isinstance(v, list) else v for k, v in constants.items()})
-            methods = [network] if i > 0 else [network, MA]
+            seeded = [m for m in SEEDED[network] if set(std_columns(m)) <= set(table.columns)]
+            methods = seeded if i > 0 else [*seeded, MA]
             gt = gt_track(Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet")
             out, truth = mission_tracks(table, samples, gt, kf, methods)
             if i > 0:
-                out = {network: out[network]}
+                out = {m: out[m] for m in seeded}
             elif plan is None:
                 plan = plan_view(out, truth, fold)
             for track, values in out.items():
                 pooled.setdefault(track, []).append({**values, "distance": travelled(truth)})
     merged = {t: {k: np.concatenate([v[k] for v in parts]) for k in parts[0]} for t, parts in pooled.items()}
-    order = [m for m in (MODEL, PAPER, MA, INS, DVL) if m in merged]
+    order = [m for m in (MODEL, COMBINED, PAPER, MA, INS, DVL) if m in merged]
     return {
         "outage_s": list(cfg.outage_s),
         "steps": list(range(1, merged[INS]["error"].shape[1] + 1)),
