@@ -45,6 +45,7 @@ def main(cfg) -> None:
         seeds=tuple(cfg.train.seeds),
         paper_seeds=tuple(cfg.paper_setup.seeds),
         metrics=Path(cfg.paths.metrics),
+        validation_dir=Path(cfg.paths.fold_metrics),
     )
     result = run_holdout(
         holdout,

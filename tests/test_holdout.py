@@ -22,6 +22,7 @@ from stbeamsnet.data.validity import epoch_validity
 from stbeamsnet.errors import ConfigError, InputError
 from stbeamsnet.evaluation.folds import FoldOutputs
 from stbeamsnet.evaluation.forecasts import noise_draws
+from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.holdout import (
     RULE,
     TITLE,
@@ -37,6 +38,7 @@ from stbeamsnet.holdout import (
 )
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.training import TrainConfig, fit, forecast, load_module
+from stbeamsnet.recursion import recursive_forecast
 
 # Lightning's, of the checkpoint folders the train stage's fingerprint file shares and of its own internals
 pytestmark = pytest.mark.filterwarnings("ignore:.*exists and is not empty", "ignore:.*LeafSpec")
@@ -48,6 +50,8 @@ DRAWS = 2
 QUICK = dict(target="residual", max_epochs=1, patience=1, batch_size=64, fresh_noise=False, threads=1)
 QUICK.update(ema_decay=0.0, rollout=0.0, val_draws=1, schedule="constant", optimizer="adam", weight_decay=0.0)
 # (setup, seed, model, train): a configured model seeing one DVL interval of IMU, the paper's two
+KF = KalmanFilter((0.002,) * 3, (0.001,) * 3, (0.0001,) * 3, (1.0, 1.0, 1.0), 0.01, 100)  # a run's fitted filter
+W = [[0.25, 0.5, 0.75]]  # ST-BeamsNet + MA's weights of the network at step 1, per axis
 SETUPS = [
     ("configured", 42, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False), 1),
     ("paper", 7, ModelConfig(gamma=20, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True), 2),
@@ -70,8 +74,18 @@ def dev(tmp_path_factory):
             fit_s, val_s, _ = fold_samples(samples, folds[fold], "all", intervals * INGEST.window)
             ckpt_dir = checkpoint(root / "models", fold, seed, setup).parent
             fit(fit_s, val_s, read_stats(root / "split", fold), model, train, seed, ckpt_dir=ckpt_dir, progress=False)
+            if setup == "configured":  # what the train stage fits beside a configured run, as it writes it
+                scores = root / "fold_metrics" / fold / f"seed{seed}.validation.json"
+                scores.parent.mkdir(parents=True)
+                scores.write_text(json.dumps({"kf": KF.as_dict(), "combination_weights": W}))
     return root, Development(
-        seed=42, dataset_dir=root / "dataset", models_dir=root / "models", folds=FOLDS, seeds=(42,), paper_seeds=(7,)
+        seed=42,
+        dataset_dir=root / "dataset",
+        models_dir=root / "models",
+        folds=FOLDS,
+        seeds=(42,),
+        paper_seeds=(7,),
+        validation_dir=root / "fold_metrics",
     )
 
 
@@ -181,6 +195,15 @@ def test_the_pooled_rmse_is_the_one_of_the_forecasts(dev, scored):
     assert result["methods"]["st_beamsnet_ens"]["rmse"] == pytest.approx(pooled(ensemble), 1e-9)
     paper = sum((nets[n] for n in result["models"]["st_beamsnet_paper"]), [])
     assert result["methods"]["st_beamsnet_paper"]["rmse"] == pytest.approx(pooled(paper), 1e-9)
+    # The configured runs' Kalman filters and ST-BeamsNet + MA, with what each run fitted beside it.
+    step = np.zeros(len(truth), dtype=int)  # outages of one epoch
+    kf = [recursive_forecast(KF, newest_imu(d, modules[n].hparams.imu_len)["imu"], d["dvl_past"], step)
+          for n in result["models"]["st_beamsnet"] for d in drawn]  # fmt: skip
+    assert result["methods"]["kf"]["rmse"] == pytest.approx(pooled(kf), 1e-9)
+    ma_v = [d["dvl_past"].astype(np.float64).mean(axis=1) for d in drawn]
+    combined = [np.asarray(W[0]) * c[d] + (1 - np.asarray(W[0])) * ma_v[d] for c in configured for d in range(DRAWS)]
+    assert result["methods"]["st_beamsnet_ma"]["rmse"] == pytest.approx(pooled(combined), 1e-9)
+    assert len(result["methods"]["st_beamsnet_ma"]["per_model_rmse"]) == len(configured)
     ma, net = result["methods"]["ma"], result["methods"]["st_beamsnet"]
     assert net["vs_ma_pct"] == pytest.approx(100 * (1 - net["rmse"] / ma["rmse"]))
     assert net["across_missions"]["missions"] == 2 and "across_missions" not in ma

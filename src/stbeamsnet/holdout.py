@@ -5,9 +5,10 @@ those figures are optimistic by however much the choosing fitted their missions.
 missions from the same simulator (simulate.*) with a seed of its own, holdout.seed (in a section of
 its own, not simulate.*, so that the simulate stage's params, and every stage after it,
 stay as they are), builds their samples as the ingest and dataset stages do, and scores the models the train
-stages already wrote. A hold-out mission chooses nothing: the IMU axes' signs are the ones the development
-missions chose (the dataset stage's summary.json), each model brings its own normalisation, and the noise of
-the hold-out's DVL vectors and of its test draws comes from holdout.seed alone.
+stages already wrote, with what each configured run fitted beside it (its validation scores: the Kalman
+filter's constants and ST-BeamsNet + MA's weights). A hold-out mission chooses nothing: the IMU axes' signs are
+the ones the development missions chose (the dataset stage's summary.json), each model brings its own
+normalisation, and the noise of the hold-out's DVL vectors and of its test draws comes from holdout.seed alone.
 
 The rule: a new holdout.seed for every new configuration; never tune on it. `run_holdout` refuses a seed that
 already scored other models (the previous holdout.out_json, by the models' hash); the same models scored
@@ -34,10 +35,11 @@ from stbeamsnet.errors import ConfigError, InputError
 from stbeamsnet.evaluation.baselines import BASELINES
 from stbeamsnet.evaluation.forecasts import network, noise_draws
 from stbeamsnet.evaluation.horizon import oracle
+from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import atomic_dir, atomic_file, read_json, write_json
-from stbeamsnet.names import ENSEMBLE, MA, MODEL, ORACLE, PAPER, run_name
+from stbeamsnet.names import COMBINED, ENSEMBLE, KF, MA, MODEL, ORACLE, PAPER, run_name
 from stbeamsnet.names import label as method_label
 from stbeamsnet.recursion import outage_steps, recursive_forecast
 
@@ -66,6 +68,7 @@ class Development:
     seeds: tuple[int, ...]
     paper_seeds: tuple[int, ...] = ()
     metrics: Path | None = None  # the evaluate stage's metrics.json: the folds' own figures, shown beside
+    validation_dir: Path | None = None  # fold_metrics: <fold>/seed<s>.validation.json, the kf and combination fits
 
 
 def check_holdout(cfg: HoldoutConfig, dev_seed: int) -> None:
@@ -94,6 +97,24 @@ def trained_models(dev: Development) -> list[tuple[str, str, Path]]:
                         f"{path}: missing trained model ({method}, fold {fold}, seed {seed}); run `dvc repro` first"
                     )
                 out.append((method, f"{fold}/{path.parent.name}", path))
+    return out
+
+
+def fitted_beside(dev: Development, models: list[tuple[str, str, Path]]) -> list[dict | None]:
+    """Return per model the validation scores its run wrote (a configured one's, with dev.validation_dir), or None;
+    raise InputError naming a missing one."""
+    out = []
+    for method, name, _ in models:
+        if method != MODEL or dev.validation_dir is None:
+            out.append(None)
+            continue
+        path = Path(dev.validation_dir) / f"{name}.validation.json"
+        if not path.is_file():
+            raise InputError(f"{path}: missing validation scores of {name}; run `dvc repro` first")
+        scores = read_json(path)
+        if "kf" not in scores or "combination_weights" not in scores:
+            raise InputError(f"{path}: no Kalman filter or combination fit, written by an older train stage")
+        out.append(scores)
     return out
 
 
@@ -142,9 +163,12 @@ def build_holdout(
         return make_dataset(tmp / "ingested", tmp / "dataset", given, outage, seed=cfg.seed, window=ingest_cfg.window)
 
 
-def forecast_all(samples: dict, modules: list[tuple[str, object]], noise, draws: int, seed: int, progress=False):
+def forecast_all(
+    samples: dict, modules: list[tuple[str, object]], noise, draws: int, seed: int, progress=False, fits=None
+):
     """Return the scored samples (the outage epochs) under draw 0 and {method: forecasts (K, D, N, 3)}: K models
-    (1 for the ensemble, the baselines and the oracle), D noise draws of seed `seed`, N outage epochs."""
+    (1 for the ensemble, the baselines and the oracle), D noise draws of seed `seed`, N outage epochs. With `fits`
+    (fitted_beside's, per module), each configured run's Kalman filter and ST-BeamsNet + MA too."""
     from tqdm import tqdm
 
     test = select(samples, samples["is_outage"])
@@ -162,6 +186,17 @@ def forecast_all(samples: dict, modules: list[tuple[str, object]], noise, draws:
         out[method] = np.asarray(
             [[recursive_forecast(f[method], d["imu"], d["dvl_past"], step) for f, d in zip(fixed, drawn)]]
         )
+    fitted = [(f, module) for f, (m, module) in zip(fits or [None] * len(modules), modules) if f is not None]
+    if fitted:
+        kf, combined = [], []
+        for (scores, module), v in zip(fitted, out[MODEL]):  # out[MODEL]: the configured modules, in order
+            cut = [newest_imu(d, module.hparams.imu_len) for d in drawn]
+            kf.append(
+                [recursive_forecast(KalmanFilter.from_dict(scores["kf"]), d["imu"], d["dvl_past"], step) for d in cut]
+            )
+            w = np.asarray(scores["combination_weights"])[np.minimum(step, len(scores["combination_weights"]) - 1)]
+            combined.append(w * v + (1 - w) * out[MA][0])
+        out = {**{m: out[m] for m in (MODEL, ENSEMBLE)}, COMBINED: np.asarray(combined), **out, KF: np.asarray(kf)}
     return test, out
 
 
@@ -190,7 +225,7 @@ def score(test: dict, forecasts: dict[str, np.ndarray], resamples: int, rng: np.
         }
         if m != MA:
             out[m]["across_missions"] = across_missions(np.asarray(gains), resamples, rng)
-        if m in (MODEL, PAPER):
+        if m in (MODEL, COMBINED, PAPER, KF):
             out[m]["per_model_rmse"] = [rmse(test["target"], v[None]) for v in forecasts[m]]
     return out
 
@@ -228,6 +263,7 @@ def run_holdout(
     if threads is not None:
         torch.set_num_threads(threads)
     modules = [load_module(path) for _, _, path in models]
+    fits = fitted_beside(dev, models)
     digest = models_hash(modules)
     out_json = Path(cfg.out_json)
     if out_json.is_file():
@@ -240,7 +276,13 @@ def run_holdout(
     summary = build_holdout(cfg, sim, ingest_cfg, dataset, outage, axes)
     samples = load(Path(cfg.dir) / "dataset" / "samples.npz")
     test, forecasts = forecast_all(
-        samples, [(m, module) for (m, _, _), module in zip(models, modules)], dataset.noise, draws, cfg.seed, progress
+        samples,
+        [(m, module) for (m, _, _), module in zip(models, modules)],
+        dataset.noise,
+        draws,
+        cfg.seed,
+        progress,
+        fits,
     )
     methods = score(test, forecasts, resamples, np.random.default_rng([cfg.seed, 3]))
     result = {
@@ -278,7 +320,8 @@ def markdown(result: dict) -> str:
         f"{result['commit']}), levelled with the IMU axes' signs the development missions chose "
         f"({label(result['levelling_axes'])}): {sum(m['outage_epochs'] for m in result['missions'].values())} "
         f"outage epochs under {result['noise_draws']} noise draws. ST-BeamsNet pools every fold x seed model; "
-        "the ensemble is the mean forecast of all of them.",
+        "the ensemble is the mean forecast of all of them; the INS/DVL KF and ST-BeamsNet + MA pool every "
+        "configured run's, each with the constants and weights that run fitted.",
         "",
         f"**Rule: {RULE}.** `make holdout` after `make repro`.",
         "",

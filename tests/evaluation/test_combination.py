@@ -1,22 +1,28 @@
-"""ST-BeamsNet + MA: the combination weight per step and axis fitted on a table, applied to another."""
+"""ST-BeamsNet + MA: the combination weight per step fitted on validation errors, applied to another table."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from stbeamsnet.evaluation.combination import combination_weights, combine
+from stbeamsnet.evaluation.combination import combination_weights, combine, weight
 from stbeamsnet.names import COMBINED, MA, MODEL, columns, std_columns, true_columns
 
+STEPS = 12  # the network errs less than MA up to step 6, more after it
 
-def outages(rng, n: int, sd_net: float, sd_ma: float, rho: float) -> pd.DataFrame:
-    """Return a long-outage table of two steps: at step 1 the network's errors have sd_net, MA's sd_ma; at step 2
-    the two swap; the errors correlate by rho."""
-    step = np.tile([1, 2], n)
-    sd = np.where(step[:, None] == 1, [sd_net, sd_ma], [sd_ma, sd_net])  # (2n, 2)
-    z = rng.normal(size=(2 * n, 2, 3))
-    e_net = sd[:, :1] * z[:, 0]
-    e_ma = sd[:, 1:] * (rho * z[:, 0] + np.sqrt(1 - rho**2) * z[:, 1])
-    truth = rng.normal(1.5, 0.3, (2 * n, 3))
+
+def pair(rng, n: int, sd_net: float, sd_ma: float, rho: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return errors (n, 3) of the network and MA with those spreads, correlated by rho."""
+    z = rng.normal(size=(2, n, 3))
+    return sd_net * z[0], sd_ma * (rho * z[0] + np.sqrt(1 - rho**2) * z[1])
+
+
+def outages(rng, n: int, good: tuple, bad: tuple) -> pd.DataFrame:
+    """Return a long-outage table of n outages of STEPS steps: errors of spreads `good` (network, MA) up to step
+    6, `bad` after it."""
+    step = np.tile(np.arange(1, STEPS + 1), n)
+    e = [pair(rng, len(step), *sd, 0.3) for sd in (good, bad)]
+    e_net, e_ma = (np.where(step[:, None] <= 6, e[0][i], e[1][i]) for i in range(2))
+    truth = rng.normal(1.5, 0.3, (len(step), 3))
     t = pd.DataFrame(truth, columns=true_columns())
     t[columns(MODEL)] = truth + e_net
     t[std_columns(MODEL)] = 1.0
@@ -25,20 +31,26 @@ def outages(rng, n: int, sd_net: float, sd_ma: float, rho: float) -> pd.DataFram
     return t
 
 
-def test_the_weight_is_the_error_minimising_one_and_the_combination_beats_both_on_new_rows():
-    rng = np.random.default_rng(0)
-    sd_net, sd_ma, rho = 0.05, 0.10, 0.3
-    w = np.asarray(combination_weights(outages(rng, 100_000, sd_net, sd_ma, rho)))
+def bates_granger(sd_net: float, sd_ma: float, rho: float) -> float:
     c = rho * sd_net * sd_ma
-    best = (sd_ma**2 - c) / (sd_net**2 + sd_ma**2 - 2 * c)  # Bates and Granger's weight of the better forecast
-    assert w.shape == (2, 3)
-    assert w[0] == pytest.approx([best] * 3, abs=0.01)
-    assert w[1] == pytest.approx([1 - best] * 3, abs=0.01)  # the network is the worse one at step 2
-    test = combine(outages(rng, 20_000, sd_net, sd_ma, rho), w.tolist())
+    return (sd_ma**2 - c) / (sd_net**2 + sd_ma**2 - 2 * c)
+
+
+def test_each_weight_is_the_error_minimising_one_and_the_combination_beats_both_on_new_rows():
+    rng = np.random.default_rng(0)
+    good, bad = (0.05, 0.10), (0.10, 0.05)
+    w = np.asarray(combination_weights(outages(rng, 20_000, good, bad), pair(rng, 200_000, 0.04, 0.08, 0.5)))
+    assert w.shape == (STEPS, 3) and (w == w[:, :1]).all()  # one weight for the three axes
+    assert w[0, 0] == pytest.approx(bates_granger(0.04, 0.08, 0.5), abs=0.01)  # step 1: the one-epoch errors
+    for s in (2, 3, 4):  # windows of steps 1 .. 6 alone
+        assert w[s - 1, 0] == pytest.approx(bates_granger(*good, 0.3), abs=0.01)
+    for s in (9, 10):  # windows of steps 7 .. 12 alone
+        assert w[s - 1, 0] == pytest.approx(bates_granger(*bad, 0.3), abs=0.01)
+    test = combine(outages(rng, 5_000, good, bad), w.tolist())
     assert list(test.columns[:9]) == true_columns() + columns(MODEL) + std_columns(MODEL)
     assert list(test.columns[9:15]) == columns(COMBINED) + std_columns(COMBINED)
     err = {m: test[columns(m)].to_numpy() - test[true_columns()].to_numpy() for m in (MODEL, MA, COMBINED)}
-    for s in (1, 2):
+    for s in (3, 10):
         rows = test["step"].to_numpy() == s
         mse = {m: float(np.mean(e[rows] ** 2)) for m, e in err.items()}
         assert mse[COMBINED] < min(mse[MODEL], mse[MA])
@@ -46,9 +58,11 @@ def test_the_weight_is_the_error_minimising_one_and_the_combination_beats_both_o
 
 def test_a_forecast_better_everywhere_takes_all_the_weight_and_rows_beyond_the_steps_take_the_last():
     rng = np.random.default_rng(1)
-    t = outages(rng, 20_000, 0.05, 0.05, 0.0)
-    t[columns(MA)] = t[true_columns()].to_numpy() + 5 * (t[columns(MODEL)].to_numpy() - t[true_columns()].to_numpy())
-    w = combination_weights(t)  # MA's error is the network's times 5: any weight on it adds error
-    assert np.asarray(w) == pytest.approx(np.ones((2, 3)))
-    later = t.assign(step=7)
-    assert np.allclose(combine(later, w)[columns(COMBINED)].to_numpy(), later[columns(MODEL)].to_numpy())
+    e = rng.normal(0, 0.05, (1000, 3))
+    assert weight(e, 5 * e) == 1.0  # MA's error is the network's times 5: any weight on it adds error
+    assert weight(5 * e, e) == 0.0
+    assert weight(e, e) == 0.5  # two forecasts that agree everywhere: either
+    t = outages(rng, 100, (0.05, 0.10), (0.10, 0.05))
+    later = t.assign(step=STEPS + 7)
+    w = [[1.0] * 3] * (STEPS - 1) + [[0.0] * 3]
+    assert np.allclose(combine(later, w)[columns(COMBINED)].to_numpy(), later[columns(MA)].to_numpy())

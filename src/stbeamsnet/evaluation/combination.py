@@ -6,10 +6,14 @@ Granger's),
 
     w = (S_mm - S_sm) / (S_ss + S_mm - 2 S_sm),  S_ab = mean(e_a e_b),
 
-clipped to [0, 1], is fitted on the fold's validation missions' long outages under every noise draw, where the
-variance scales are too (coverage.py), never on the test mission. The one-epoch forecast takes step 1's weight.
-Its standard deviation is 1 before calibration, as the network's: the validation missions' RMS error per step
-and axis after it.
+clipped to [0, 1], is fitted on the fold's validation missions, never on the test mission: the one-epoch
+forecast's on their every epoch, each later step's on their long outages under every noise draw, where the
+variance scales are fitted too (coverage.py). A validation mission holds few long outages (about 25 rows per
+step on a 320 s mission), too few for a weight per step and axis: the first version's step-1 weights, fitted on
+those rows alone, scored worse than the network alone on the same missions' every epoch (0.0594 against 0.0573
+m/s, the default run). So the moments S_ab are summed over the axes, the speed error being mostly along track,
+and over the WINDOW steps around each step. Its standard deviation is 1 before calibration, as the network's:
+the validation missions' RMS error per step and axis after it.
 """
 
 from __future__ import annotations
@@ -20,21 +24,34 @@ import pandas as pd
 from stbeamsnet.evaluation.coverage import table_steps
 from stbeamsnet.names import COMBINED, MA, MODEL, columns, std_columns, true_columns
 
+WINDOW = 5  # steps whose moments make one step's weight (2 either side; fewer at the ends)
 
-def combination_weights(table: pd.DataFrame) -> list[list[float]]:
-    """Return the weight of the network (steps, 3) at each step 1..max and axis of a long-outage table."""
+
+def weight(e_s: np.ndarray, e_m: np.ndarray) -> float:
+    """Return the network's weight of least squared error over errors e_s, e_m (N, 3), the axes pooled."""
+    ss, mm, sm = float(np.sum(e_s * e_s)), float(np.sum(e_m * e_m)), float(np.sum(e_s * e_m))
+    spread = ss + mm - 2 * sm  # the squared difference of the two forecasts: 0 only where they agree everywhere
+    return float(np.clip((mm - sm) / spread, 0.0, 1.0)) if spread > 0 else 0.5
+
+
+def errors(table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """Return the network's and MA's errors (N, 3) in a forecast table."""
     truth = table[true_columns()].to_numpy(np.float64)
-    e_s = table[columns(MODEL)].to_numpy(np.float64) - truth
-    e_m = table[columns(MA)].to_numpy(np.float64) - truth
-    step = table_steps(table)
-    out = []
-    for s in range(1, int(step.max()) + 1):
-        rows = step == s
-        ss, mm, sm = (np.mean(a[rows] * b[rows], axis=0) for a, b in ((e_s, e_s), (e_m, e_m), (e_s, e_m)))
-        spread = ss + mm - 2 * sm  # the variance of e_s - e_m: 0 only when the two forecasts agree everywhere
-        w = np.where(spread > 0, (mm - sm) / np.where(spread > 0, spread, 1.0), 0.5)
-        out.append(np.clip(w, 0.0, 1.0).tolist())
-    return out
+    return table[columns(MODEL)].to_numpy(np.float64) - truth, table[columns(MA)].to_numpy(np.float64) - truth
+
+
+def combination_weights(long: pd.DataFrame, one_epoch: tuple[np.ndarray, np.ndarray]) -> list[list[float]]:
+    """Return the network's weight (steps, 3) at each step 1..max of a long-outage table, the same on each axis:
+    step 1's from the one-epoch errors (network, MA; (N, 3) each), a later step's from the table's rows of the
+    WINDOW steps around it."""
+    e_s, e_m = errors(long)
+    step = table_steps(long)
+    last = int(step.max())
+    out = [weight(*one_epoch)]
+    for s in range(2, last + 1):
+        rows = np.abs(step - s) <= WINDOW // 2
+        out.append(weight(e_s[rows], e_m[rows]))
+    return [[w] * 3 for w in out]
 
 
 def combine(table: pd.DataFrame, weights: list[list[float]]) -> pd.DataFrame:

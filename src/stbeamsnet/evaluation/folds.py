@@ -230,18 +230,19 @@ def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, kf: Kalm
     missions = np.isin(samples["mission"], run.fold.val)
     long = newest_imu(select(samples, missions), run.imu_len)
     table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf)
-    weights = combination_weights(table) if run.method == MODEL else None
-    table = combine(table, weights) if weights is not None else table
-    curves = horizon_metrics(table, nav_frame=False)
-    scales = variance_scales(table)
     one_epoch = {
         run.method: forecast(module, val_s["imu"], val_s["dvl_past"]),
         MA: val_s["dvl_past"].mean(axis=1),
         KF: kf({"imu": val_s["imu"], "dvl_past": val_s["dvl_past"]}),
     }
-    if weights is not None:  # step 1's weight, as on the test mission
+    weights = None
+    if run.method == MODEL:  # ST-BeamsNet + MA: its weights fitted here, its one-epoch score on the rows they saw
+        weights = combination_weights(table, (one_epoch[MODEL] - val_s["target"], one_epoch[MA] - val_s["target"]))
+        table = combine(table, weights)
         w = np.asarray(weights[0])
         one_epoch[COMBINED] = w * one_epoch[MODEL] + (1 - w) * one_epoch[MA]
+    curves = horizon_metrics(table, nav_frame=False)
+    scales = variance_scales(table)
     rmse = {m: speed_metrics(val_s["target"], v)["rmse"] for m, v in one_epoch.items()}
     scores = {
         "missions": list(run.fold.val),

@@ -41,6 +41,11 @@ class KalmanFilter:
         """Return the constants as JSON-ready lists."""
         return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
 
+    @classmethod
+    def from_dict(cls, constants: dict) -> KalmanFilter:
+        """Return the filter of `as_dict`'s constants (a run's validation scores keep them under "kf")."""
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in constants.items()})
+
     def propagate(self, v: np.ndarray, interval: np.ndarray) -> np.ndarray:
         """Return v (N, 3) carried over one DVL interval of IMU samples (N, per, C >= 9)."""
         a = interval[:, :, 6:9].sum(axis=1) * self.period_s

@@ -200,7 +200,7 @@ def navigation(
             constants = read_json(scores_path).get("kf")
             if constants is None:
                 raise InputError(f"{scores_path}: no Kalman filter constants; rerun the train stage")
-            kf = KalmanFilter(**{k: tuple(v) if isinstance(v, list) else v for k, v in constants.items()})
+            kf = KalmanFilter.from_dict(constants)
             seeded = [m for m in SEEDED[network] if set(std_columns(m)) <= set(table.columns)]
             methods = seeded if i > 0 else [*seeded, MA]
             gt = gt_track(Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet")
