@@ -166,7 +166,7 @@ evaluate:
   bootstrap: 2000
   block_epochs: 10
 holdout:
-  seed: 1042
+  seed: 2042
   n_missions: 9
   dir: data/holdout
   out_md: reports/holdout.md

@@ -39,6 +39,11 @@ def main(cfg) -> None:
     tracking.log_metrics(mlflow_client, parent, scores, prefix="navigate.")
     mlflow_client.log_artifact(parent, cfg.paths.navigation)
     mlflow_client.set_terminated(parent)
+    if out["gt_position_swapped"]:
+        print(
+            "navigate: GT latitude and longitude read the other way round than labelled (the GT velocity's way) in "
+            + ", ".join(out["gt_position_swapped"])
+        )
     for track, s in out["tracks"].items():
         print(
             f"navigate: {track_label(track) + ':':32s}"

@@ -50,7 +50,7 @@ RULE = "a new holdout.seed for every new configuration; never tune on it"
 
 @dataclass(frozen=True)
 class HoldoutConfig:
-    seed: int = 1042  # the hold-out's simulate seed: a fresh seed for every new configuration; never tuned on
+    seed: int = 2042  # the hold-out's simulate seed: a fresh seed for every new configuration; never tuned on
     n_missions: int = 9
     dir: str = "data/holdout"  # raw/ (the simulator's TrajectoryK layout), ingested/ and dataset/ (HoldoutK)
     out_md: str = "reports/holdout.md"

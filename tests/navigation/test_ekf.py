@@ -82,6 +82,28 @@ def test_a_persistent_forecast_error_is_a_state_not_white_noise():
     assert np.mean(horizontal_nees(p_white - truth, P_white)[:, -1]) > 5
 
 
+def test_gt_latitude_and_longitude_are_read_the_way_the_gt_velocity_agrees_with(tmp_path):
+    import pymap3d
+
+    t = np.arange(60.0)
+    v_ne = np.column_stack([-1.9 + 0.01 * t, -0.6 + 0.02 * np.sin(t / 9)])  # heading south-south-west
+    n = np.concatenate([[0], np.cumsum((v_ne[1:, 0] + v_ne[:-1, 0]) / 2)])
+    e = np.concatenate([[0], np.cumsum((v_ne[1:, 1] + v_ne[:-1, 1]) / 2)])
+    lat, lon, alt = pymap3d.ned2geodetic(n, e, 0 * t, 0.5733, 0.6090, -20.0, deg=False)
+    columns = {"t_s": t, "gt_vn": v_ne[:, 0], "gt_ve": v_ne[:, 1], "gt_alt": alt}
+    path = tmp_path / "M1.parquet"
+    for given_lat, given_lon, turned in ((lat, lon, False), (lon, lat, True)):  # the second as the Snapir logs
+        pd.DataFrame({**columns, "gt_lat": given_lat, "gt_lon": given_lon}).to_parquet(path)
+        _, lla, swapped = gt_track(path)
+        assert swapped == turned and np.allclose(lla[:, :2], np.column_stack([lat, lon]), rtol=0, atol=1e-12)
+    noisy = v_ne + np.random.default_rng(0).normal(0, 0.1, v_ne.shape)  # a velocity 0.1 m/s off still agrees
+    pd.DataFrame({**columns, "gt_vn": noisy[:, 0], "gt_ve": noisy[:, 1], "gt_lat": lat, "gt_lon": lon}).to_parquet(path)
+    assert not gt_track(path)[2]
+    pd.DataFrame({**columns, "gt_vn": -v_ne[:, 1], "gt_ve": v_ne[:, 0], "gt_lat": lat, "gt_lon": lon}).to_parquet(path)
+    with pytest.raises(InputError, match=r"M1.parquet: the GT position's steps disagree with the GT velocity either"):
+        gt_track(path)
+
+
 def test_a_mission_without_gt_position_is_refused(tmp_path):
     path = tmp_path / "M1.parquet"
     pd.DataFrame({"t_s": [0.0, 1.0], "gt_lat": [0.6, 0.6], "gt_alt": [0.0, 0.0]}).to_parquet(path)

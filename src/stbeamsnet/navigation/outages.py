@@ -46,6 +46,7 @@ from stbeamsnet.names import (
 from stbeamsnet.navigation.ekf import navigate
 
 GT_POSITION = ("gt_lat", "gt_lon", "gt_alt")  # [rad, rad, m], as ingested
+GT_VELOCITY = ("gt_vn", "gt_ve")  # [m/s]: what the position's own steps must agree with
 PLAN = (INS, MA, MODEL)  # the tracks of the plan view
 
 
@@ -63,8 +64,9 @@ def check_navigate(cfg: NavigateConfig, max_s: int) -> None:
         )
 
 
-def gt_track(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Return an ingested mission's DVL epochs' times (T,) and GT latitude, longitude, altitude (T, 3)."""
+def gt_track(path: Path) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Return an ingested mission's DVL epochs' times (T,), GT latitude, longitude, altitude (T, 3), the two
+    angles in the order that the GT velocity agrees with (`position_order`), and whether that swapped them."""
     table = pd.read_parquet(path)
     missing = [c for c in GT_POSITION if c not in table]
     if missing:
@@ -73,7 +75,37 @@ def gt_track(path: Path) -> tuple[np.ndarray, np.ndarray]:
     bad = np.flatnonzero(~np.isfinite(lla).all(axis=1))
     if len(bad):
         raise InputError(f"{path}: row {int(bad[0])}: GT position {lla[bad[0]].tolist()} is not finite")
-    return table["t_s"].to_numpy(np.float64), lla
+    t_s = table["t_s"].to_numpy(np.float64)
+    if not set(GT_VELOCITY) <= set(table.columns):
+        return t_s, lla, False
+    ordered = position_order(path, t_s, lla, table[list(GT_VELOCITY)].to_numpy(np.float64))
+    return t_s, ordered, bool(ordered[0, 0] != lla[0, 0])
+
+
+def position_order(path: Path, t_s: np.ndarray, lla: np.ndarray, v_ne: np.ndarray) -> np.ndarray:
+    """Return the GT position (T, 3) with latitude and longitude in the order whose steps agree with the GT
+    north and east velocity, or raise InputError when neither does.
+
+    The real Snapir logs label their latitude (0.573 rad, 32.85 deg N, Haifa) 'Longitude' and their longitude
+    'Latitude': read as labelled, the position moves 17.9 m east in 10 s where the GT velocity says 19 m south.
+    """
+    import pymap3d
+
+    def misfit(order: np.ndarray) -> float:  # RMS of (position step - mean velocity x dt), horizontal [m]
+        n, e, _ = pymap3d.geodetic2ned(*order[1:].T, *order[:-1].T, deg=False)
+        moved = (v_ne[1:] + v_ne[:-1]) / 2 * np.diff(t_s)[:, None]
+        return float(np.sqrt(np.mean((n - moved[:, 0]) ** 2 + (e - moved[:, 1]) ** 2)))
+
+    swapped = lla[:, [1, 0, 2]]
+    as_given, other = misfit(lla), misfit(swapped)
+    travelled = float(np.mean(np.linalg.norm(v_ne[1:], axis=1) * np.diff(t_s)))
+    best, error = (lla, as_given) if as_given <= other else (swapped, other)
+    if error > 0.5 * max(travelled, 1e-9):
+        raise InputError(
+            f"{path}: the GT position's steps disagree with the GT velocity either way round (RMS {as_given:.3g} m as "
+            f"labelled, {other:.3g} m with latitude and longitude swapped, {travelled:.3g} m travelled per epoch)"
+        )
+    return best
 
 
 def local_ned(t_s: np.ndarray, lla: np.ndarray, t: np.ndarray, t0: np.ndarray) -> np.ndarray:
@@ -188,7 +220,7 @@ def navigation(
     """Return the navigation scores of every fold's long outages (module docstring), the plan view of the first
     fold's first outage and the position error against time of every track."""
     runs = [(MODEL, run_name(s)) for s in seeds] + [(PAPER, run_name(s, "paper")) for s in paper_seeds]
-    pooled, plan = {}, None
+    pooled, plan, swapped = {}, None, []
     for fold in folds:
         for i, (network, name) in enumerate(runs):
             path = Path(horizon_dir) / fold / f"{name}.csv"
@@ -203,7 +235,9 @@ def navigation(
             kf = KalmanFilter.from_dict(constants)
             seeded = [m for m in SEEDED[network] if set(std_columns(m)) <= set(table.columns)]
             methods = seeded if i > 0 else [*seeded, MA]
-            gt = gt_track(Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet")
+            *gt, turned = gt_track(Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet")
+            if turned and i == 0:
+                swapped.append(fold)
             out, truth = mission_tracks(table, samples, gt, kf, methods)
             if i > 0:
                 out = {m: out[m] for m in seeded}
@@ -218,6 +252,7 @@ def navigation(
         "steps": list(range(1, merged[INS]["error"].shape[1] + 1)),
         "tracks": {t: track_scores(merged[t], cfg.outage_s) for t in order},
         "plan": plan,
+        "gt_position_swapped": swapped,  # missions whose GT latitude and longitude were labelled the other way
     }
 
 
