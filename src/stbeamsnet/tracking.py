@@ -165,6 +165,17 @@ def set_best_alias(mlflow_client, name: str, match: dict[str, str], score: str, 
 
     Every entry calls it after registering its own version, so whichever finishes last sees them all.
     """
+    try:
+        return _point_best_alias(mlflow_client, name, match, score, alias)
+    except Exception as err:
+        # The store gets or creates the alias's row in two steps: two processes pointing it at once collide on
+        # its key (SQLite: UNIQUE constraint on registered_model_aliases), and the second try updates the row.
+        if "registered_model_aliases" not in str(err) and "UniqueViolation" not in str(err):
+            raise
+        return _point_best_alias(mlflow_client, name, match, score, alias)
+
+
+def _point_best_alias(mlflow_client, name: str, match: dict[str, str], score: str, alias: str) -> str | None:
     latest = {}
     for v in mlflow_client.search_model_versions(f"name = '{name}'"):
         if all(v.tags.get(k) == str(want) for k, want in match.items()) and score in v.tags:
