@@ -226,7 +226,8 @@ def fold_kalman(samples: dict, run: FoldRun, stats: dict) -> KalmanFilter:
 def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, kf: KalmanFilter) -> tuple[dict, dict]:
     """Return the validation missions' scores that choose between configurations: the network's and MA's speed
     RMSE [m/s] at every validation epoch, every method's speed RMSE per step of their long outages, the Kalman
-    filter's constants; and the variance scales (coverage.variance_scales) that calibrate the test forecasts."""
+    filter's constants, a configured run's ST-BeamsNet + MA weights (evaluation/combination.py); and the variance
+    scales (coverage.variance_scales) that calibrate the test forecasts."""
     missions = np.isin(samples["mission"], run.fold.val)
     long = newest_imu(select(samples, missions), run.imu_len)
     table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf)
