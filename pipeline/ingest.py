@@ -13,7 +13,11 @@ from stbeamsnet.errors import one_line_errors
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 @one_line_errors
 def main(cfg) -> None:
-    invalid = ingest(Path(cfg.data.raw_dir), Path(cfg.paths.ingested), to_dataclass(IngestConfig, cfg.ingest, "ingest"))
+    notes = []
+    cfg_ingest = to_dataclass(IngestConfig, cfg.ingest, "ingest")
+    invalid = ingest(Path(cfg.data.raw_dir), Path(cfg.paths.ingested), cfg_ingest, notes)
+    for note in notes:
+        print(f"ingest: {note}")
     print(f"ingest: {len(invalid)} missions from {cfg.data.raw_dir} to {cfg.paths.ingested}")
     print(f"ingest: invalid DVL epochs per mission, masked as outages: {invalid_summary(invalid)}")
     extra = ignored(Path(cfg.data.raw_dir))

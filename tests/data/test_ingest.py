@@ -551,6 +551,22 @@ def test_columns_beyond_the_layout_are_not_read_and_are_named(tmp_path):
         read_mission(folder, IngestConfig())
 
 
+def test_streams_that_end_a_sample_apart_are_trimmed_to_their_common_span_with_a_note(tmp_path):
+    folder = write_mission(tmp_path)
+    mutate_delete_lines(folder, IMU1, len(lines(folder / IMU1)), len(lines(folder / IMU1)))  # 10 ms short
+    notes = []
+    table = read_mission(folder, IngestConfig(), notes)
+    whole = read_mission(write_mission(tmp_path / "plain"), IngestConfig())
+    pd.testing.assert_frame_equal(table, whole.iloc[:-1])  # the last DVL epoch left out, nothing else changed
+    assert notes == [
+        f"{folder / DVL1}: line 21: DVL epoch at 19.0475 s left out, beyond the IMU or GT span by less than one "
+        "of its samples"
+    ]
+    mutate_delete_lines(folder, IMU1, len(lines(folder / IMU1)) - 1, len(lines(folder / IMU1)))  # 30 ms: refused
+    with pytest.raises(RawLogError, match=r"line 21: DVL time 19.0475 s is outside the IMU span"):
+        read_mission(folder, IngestConfig())
+
+
 def test_blank_lines_at_a_files_end_are_not_rows(tmp_path):
     folder = write_mission(tmp_path)
     (folder / IMU1).write_text((folder / IMU1).read_text() + "\n\n  \n")

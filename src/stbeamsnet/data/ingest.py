@@ -92,13 +92,15 @@ def imu_window_array(table: pd.DataFrame, window: int) -> np.ndarray:
     return flat.reshape(len(table), len(WINDOW_CHANNELS), window).transpose(0, 2, 1)
 
 
-def read_mission(folder: Path, cfg: IngestConfig) -> pd.DataFrame:
-    """Return the canonical table of one mission folder (one row per DVL epoch k >= 1)."""
+def read_mission(folder: Path, cfg: IngestConfig, notes: list[str] | None = None) -> pd.DataFrame:
+    """Return the canonical table of one mission folder (one row per DVL epoch k >= 1); `notes` gets a line per
+    DVL epoch trimmed (`common_span`)."""
     folder = Path(folder)
     paths = mission_files(folder)
     imu = read_csv(paths["IMU"], IMU_COLUMNS)
     dvl = read_csv(paths["DVL"], DVL_COLUMNS, may_be_missing=tuple(DVL_COLUMNS[1:]))
     gt = read_csv(paths["GT"], GT_COLUMNS)
+    dvl = common_span(paths, dvl, imu[:, 0], gt[:, 0], cfg.time_tol_s, notes)
     if len(dvl) < cfg.min_epochs:
         raise RawLogError(paths["DVL"], f"{len(dvl)} DVL epochs, a mission needs at least min_epochs={cfg.min_epochs}")
     # Sentinels and empty cells first, so that the unit check never blames them on cm/s.
@@ -115,8 +117,35 @@ def read_mission(folder: Path, cfg: IngestConfig) -> pd.DataFrame:
     return _align(imu, dvl, gt, cfg.window, fault)
 
 
-def ingest(raw_dir: Path, out_dir: Path, cfg: IngestConfig) -> dict[str, dict[str, int]]:
-    """Return {mission: {DVL fault: invalid epochs}} after writing out_dir/<mission>.parquet for every mission.
+def common_span(
+    paths: dict[str, Path], dvl: np.ndarray, t_imu: np.ndarray, t_gt: np.ndarray, tol: float, notes: list[str] | None
+) -> np.ndarray:
+    """Return the DVL rows without a first or last epoch that lies outside the IMU's or the GT's span by more
+    than `tol` and no more than one of that stream's sample periods: streams exported a sample apart (the IMU
+    stopping 10 ms before the last DVL epoch). Farther out, an epoch stays, for _check_clocks to refuse."""
+    keep = np.ones(len(dvl), dtype=bool)
+    t_dvl = dvl[:, 0]
+    for t in (t_imu, t_gt):
+        period = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        before = (t_dvl < t[0] - tol) & (t_dvl >= t[0] - period - tol)
+        after = (t_dvl > t[-1] + tol) & (t_dvl <= t[-1] + period + tol)
+        ends = np.zeros(len(dvl), dtype=bool)
+        ends[[0, -1]] = True  # the first and last epochs alone: a hole inside is another problem
+        keep &= ~((before | after) & ends)
+    if notes is not None:
+        for row in np.flatnonzero(~keep):
+            notes.append(
+                f"{paths['DVL']}: line {row + 2}: DVL epoch at {dvl[row, 0]:.6g} s left out, beyond the IMU or GT "
+                "span by less than one of its samples"
+            )
+    return dvl[keep]
+
+
+def ingest(
+    raw_dir: Path, out_dir: Path, cfg: IngestConfig, notes: list[str] | None = None
+) -> dict[str, dict[str, int]]:
+    """Return {mission: {DVL fault: invalid epochs}} after writing out_dir/<mission>.parquet for every mission;
+    `notes` gets read_mission's.
 
     All missions are read and validated before anything is written; the tables go to a
     temporary sibling folder that replaces out_dir only at the end, so a failure leaves an
@@ -129,7 +158,7 @@ def ingest(raw_dir: Path, out_dir: Path, cfg: IngestConfig) -> dict[str, dict[st
         raise RawLogError(out_dir, f"output folder would replace the raw folder {raw_dir}")
     if out_dir.exists() and not out_dir.is_dir():
         raise RawLogError(out_dir, "output path exists and is not a folder")
-    tables = [(name, read_mission(folder, cfg)) for name, folder in missions]
+    tables = [(name, read_mission(folder, cfg, notes)) for name, folder in missions]
 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tag = f"{os.getpid()}-{secrets.token_hex(4)}"
