@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import json
 import os
@@ -140,14 +141,20 @@ def log_dataset(mlflow_client, run_id: str, folder: Path, context: str = "traini
         profile=json.dumps({"digest": origin}),
     )
     inputs = [DatasetInput(dataset, tags=[InputTag(MLFLOW_DATASET_CONTEXT, context)])]
+    # Two workers logging the same dataset at once collide on its key (PostgreSQL: UniqueViolation on dataset_pk).
+    again_on_key_race(lambda: mlflow_client.log_inputs(run_id, datasets=inputs), "dataset_pk", "UNIQUE constraint")
+
+
+def again_on_key_race(call, *keys: str):
+    """Return call(), called once more when it fails on a unique key whose error names one of `keys`: the store
+    gets or creates a row in two steps, so two processes creating the same row at once collide, and the second
+    try finds the row the other wrote."""
     try:
-        mlflow_client.log_inputs(run_id, datasets=inputs)
+        return call()
     except Exception as err:
-        # The store gets or creates the dataset's row in two steps: two workers logging the same dataset at once
-        # collide on its key (PostgreSQL: UniqueViolation on dataset_pk), and the second try finds the row.
-        if "dataset_pk" not in str(err) and "UNIQUE constraint" not in str(err):
+        if not any(key in str(err) for key in keys):
             raise
-        mlflow_client.log_inputs(run_id, datasets=inputs)
+        return call()
 
 
 def register(uri: str, model_uri: str, name: str, tags: dict):
@@ -165,14 +172,10 @@ def set_best_alias(mlflow_client, name: str, match: dict[str, str], score: str, 
 
     Every entry calls it after registering its own version, so whichever finishes last sees them all.
     """
-    try:
-        return _point_best_alias(mlflow_client, name, match, score, alias)
-    except Exception as err:
-        # The store gets or creates the alias's row in two steps: two processes pointing it at once collide on
-        # its key (SQLite: UNIQUE constraint on registered_model_aliases), and the second try updates the row.
-        if "registered_model_aliases" not in str(err) and "UniqueViolation" not in str(err):
-            raise
-        return _point_best_alias(mlflow_client, name, match, score, alias)
+    # Two processes pointing it at once collide on its key (SQLite: UNIQUE on registered_model_aliases); the second
+    # try, its versions searched again, updates the row.
+    point = functools.partial(_point_best_alias, mlflow_client, name, match, score, alias)
+    return again_on_key_race(point, "registered_model_aliases", "UniqueViolation")
 
 
 def _point_best_alias(mlflow_client, name: str, match: dict[str, str], score: str, alias: str) -> str | None:

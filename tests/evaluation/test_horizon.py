@@ -13,7 +13,7 @@ from stbeamsnet.data.split import fit_stats
 from stbeamsnet.errors import InputError
 from stbeamsnet.evaluation.baselines import BASELINES
 from stbeamsnet.evaluation.evaluate import evaluate_horizon
-from stbeamsnet.evaluation.forecasts import horizon_table, method_forecasts
+from stbeamsnet.evaluation.forecasts import horizon_table, method_runs
 from stbeamsnet.evaluation.horizon import horizon_metrics, long_outages, oracle
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.reckoning import residual_stats
@@ -104,7 +104,7 @@ def test_paper_case_is_the_one_shot_forecast_of_every_method():
     s = windows(60)
     test = select(s, s["is_outage"])
     module = tiny_module(s)
-    out = method_forecasts(module, test)
+    out = method_runs(module, test)[0]
     assert list(out) == ["st_beamsnet", *BASELINES, ORACLE]
     np.testing.assert_array_equal(out["st_beamsnet"], forecast(module, test["imu"], test["dvl_past"]))
     for name, f in BASELINES.items():
@@ -116,7 +116,7 @@ def test_longer_outages_are_forecast_recursively_by_every_method():
     test = select(s, s["is_outage"])
     assert test["epoch"][:4].tolist() == [6, 7, 12, 13]
     module = tiny_module(s)
-    out = method_forecasts(module, test)
+    out = method_runs(module, test)[0]
     second = np.arange(1, len(test["target"]), 2)  # the second epoch of every outage
     # Zero-order hold holds its own forecast, not the vector measured at the outage's first epoch.
     np.testing.assert_array_equal(out["last"][second], out["last"][second - 1])

@@ -70,11 +70,6 @@ def method_runs(
     return forecasts, stds
 
 
-def method_forecasts(module, test: dict, step: np.ndarray | None = None, name: str = MODEL) -> dict[str, np.ndarray]:
-    """Return every method's forecasts (N, 3) of the test samples (method_runs), the network first."""
-    return method_runs(module, test, step, name)[0]
-
-
 def noise_draws(test: dict, noise: NoiseConfig, draws: int, seed: int) -> list[dict]:
     """Return the test samples under `draws` noise realisations: draw 0 as they are, draw d >= 1 with every
     past vector measured afresh from its clean value."""
