@@ -44,7 +44,7 @@ class BagTopics:
     gt: str = "/gt/odometry"  # nav_msgs/msg/Odometry
     position: str = "lon_lat_alt_rad"  # what pose.pose.position holds; local ENU/NED is not supported yet
     receive_time: bool = False  # False: the header stamp; True: the time the bag recorded the message
-    t0_ns: int | None = 0  # subtracted from every stamp; None: the earliest first stamp of the three topics
+    t0_ns: int | None = 0  # subtracted from every stamp; None: the earliest stamp of the three topics
     yaw_min_rad: float = 0.0  # yaw lies in [yaw_min_rad, yaw_min_rad + 2 pi); -pi gives atan2's range
 
     def __post_init__(self):
