@@ -35,6 +35,7 @@ stages:
       - pipeline/__init__.py
     params:
       - ingest
+      - layout
     outs:
       - ${paths.ingested}
 

@@ -25,6 +25,10 @@ calibrate:
   out_md: reports/calibration.md
 ingest:
   window: 100
+  imu_rate_hz: 100.0
+  imu_rate_range_hz:
+  - 40.0
+  - 1000.0
   max_imu_gap_s: 0.05
   min_epochs: 10
   window_tolerance: 0.2
@@ -311,3 +315,58 @@ simulate:
   - 0.005
   - 0.007
   - 0.007
+layout:
+  name: snapir
+  format: csv
+  mission: Trajectory{k}
+  time_unit: s
+  imu:
+    file: IMU_trajectory{k}.csv
+    time: Time [s]
+    acc:
+    - ACC X [m/s^2]
+    - ACC Y [m/s^2]
+    - ACC Z [m/s^2]
+    acc_unit: m/s^2
+    gyro:
+    - GYRO X [rad/s]
+    - GYRO Y [rad/s]
+    - GYRO Z [rad/s]
+    gyro_unit: rad/s
+  dvl:
+    file: DVL_trajectory{k}.csv
+    time: Time [s]
+    velocity:
+    - DVL X [m/s]
+    - DVL Y [m/s]
+    - DVL Z [m/s]
+    beams: []
+    unit: m/s
+    beam_theta_deg: 20.0
+    rotation: []
+  gt:
+    file: GT_trajectory{k}.csv
+    time: Time [s]
+    position:
+    - Longitude [rad]
+    - Latitude [rad]
+    - Altitude [m]
+    position_unit: rad
+    velocity:
+    - V North [m/s]
+    - V East [m/s]
+    - V Down [m/s]
+    velocity_unit: m/s
+    attitude:
+    - Roll [rad]
+    - Pitch [rad]
+    - Yaw [rad]
+    attitude_unit: rad
+  bag:
+    imu: /imu/data
+    dvl: /dvl/twist
+    gt: /gt/odometry
+    position: lon_lat_alt_rad
+    receive_time: false
+    t0_ns: 0
+    yaw_min_rad: 0.0

@@ -4,6 +4,7 @@
 defaults:
   - _self_
   - simulate: snapir      # conf/simulate/snapir.yaml: every simulator parameter
+  - layout: snapir        # conf/layout/snapir.yaml: the raw logs' files, columns, units and frames
   - profile: default
 
 seed: 42
@@ -35,7 +36,9 @@ calibrate:                # python -m pipeline.calibrate: simulated vs real stat
   out_md: reports/calibration.md
 
 ingest:                   # every threshold passes the nine real Snapir logs
-  window: 100             # IMU samples per DVL interval (100 Hz IMU, 1 Hz DVL)
+  window: 100             # IMU samples per DVL interval at imu_rate_hz: the DVL rate the model forecasts at (1 Hz)
+  imu_rate_hz: 100.0      # the model's IMU rate; a log at another rate is resampled to it (data/resample.py)
+  imu_rate_range_hz: [40.0, 1000.0]   # IMU logs outside are refused
   max_imu_gap_s: 0.05     # a longer hole in the IMU clock is refused; shorter ones are interpolated
   min_epochs: 10          # a mission with fewer DVL epochs is refused
   window_tolerance: 0.2   # raw IMU samples per DVL interval may differ from window by this fraction

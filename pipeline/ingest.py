@@ -6,6 +6,7 @@ import hydra
 
 from stbeamsnet.config import to_dataclass
 from stbeamsnet.data.ingest import IngestConfig, ignored, ingest
+from stbeamsnet.data.layout import Layout
 from stbeamsnet.data.validity import invalid_summary
 from stbeamsnet.errors import one_line_errors
 
@@ -15,12 +16,13 @@ from stbeamsnet.errors import one_line_errors
 def main(cfg) -> None:
     notes = []
     cfg_ingest = to_dataclass(IngestConfig, cfg.ingest, "ingest")
-    invalid = ingest(Path(cfg.data.raw_dir), Path(cfg.paths.ingested), cfg_ingest, notes)
+    layout = to_dataclass(Layout, cfg.layout, "layout")
+    invalid = ingest(Path(cfg.data.raw_dir), Path(cfg.paths.ingested), cfg_ingest, notes, layout)
     for note in notes:
         print(f"ingest: {note}")
-    print(f"ingest: {len(invalid)} missions from {cfg.data.raw_dir} to {cfg.paths.ingested}")
+    print(f"ingest: {len(invalid)} missions from {cfg.data.raw_dir} (layout {layout.name}) to {cfg.paths.ingested}")
     print(f"ingest: invalid DVL epochs per mission, masked as outages: {invalid_summary(invalid)}")
-    extra = ignored(Path(cfg.data.raw_dir))
+    extra = ignored(Path(cfg.data.raw_dir), layout)
     if extra:
         print(f"ingest: columns not read (not in the layout): {extra}")
 

@@ -107,6 +107,7 @@ def test_every_dataclass_default_is_the_value_of_conf():
     from stbeamsnet.data.calibrate import CalibrateConfig
     from stbeamsnet.data.dataset import OutageConfig
     from stbeamsnet.data.ingest import IngestConfig
+    from stbeamsnet.data.layout import Layout
     from stbeamsnet.data.simulate import SimConfig
     from stbeamsnet.evaluation.horizon import HorizonConfig
     from stbeamsnet.model.network import ModelConfig
@@ -117,6 +118,7 @@ def test_every_dataclass_default_is_the_value_of_conf():
     sections = {
         "simulate": SimConfig,
         "ingest": IngestConfig,
+        "layout": Layout,
         "dataset": DatasetConfig,
         "outage": OutageConfig,
         "horizon": HorizonConfig,

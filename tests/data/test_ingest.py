@@ -307,13 +307,13 @@ BAD = [
         "file for another K",
         lambda f: rename(f, DVL1, "DVL_trajectory4.csv"),
         "DVL_trajectory4.csv",
-        "file is named for another trajectory; Trajectory1 expects DVL_trajectory1.csv",
+        "file is named for another mission; Trajectory1 expects DVL_trajectory1.csv",
     ),
     (
         "stray file for another K",
         lambda f: (f / "GT_trajectory2.csv").write_text("x"),
         "GT_trajectory2.csv",
-        "file is named for another trajectory; Trajectory1 expects GT_trajectory1.csv",
+        "file is named for another mission; Trajectory1 expects GT_trajectory1.csv",
     ),
     ("empty file", lambda f: (f / DVL1).write_text(""), DVL1, "empty file (no header line)"),
     ("header only", lambda f: (f / DVL1).write_text(DVL_HEADER + "\n"), DVL1, "header only, no data rows"),
@@ -487,11 +487,12 @@ def test_bad_input_that_needs_its_own_mission(tmp_path):
         read_mission(few, IngestConfig())
     assert str(err.value) == f"{few / DVL1}: 5 DVL epochs, a mission needs at least min_epochs=10"
 
-    slow = write_mission(tmp_path / "b", imu_dt_s=0.02)
+    slow = write_mission(tmp_path / "b", imu_dt_s=0.04)
     with pytest.raises(RawLogError) as err:
         read_mission(slow, IngestConfig())
     assert str(err.value) == (
-        f"{slow / IMU1}: about 50 IMU samples per DVL interval (49.98 Hz IMU, 0.9975 Hz DVL) but window=100 +- 20%"
+        f"{slow / IMU1}: IMU at 24.99 Hz (median interval 0.04002 s) is outside the rates this model is fed from, "
+        "ingest.imu_rate_range_hz = [40, 1000] Hz"
     )
 
     binary = write_mission(tmp_path / "c")
@@ -510,13 +511,13 @@ def test_bad_folders(tmp_path):
     (tmp_path / "trajectory1").mkdir()  # lower case is not a mission folder
     with pytest.raises(RawLogError) as err:
         list_missions(tmp_path)
-    assert str(err.value) == f"{tmp_path}: no mission folders named TrajectoryK (K = 1, 2, ...)"
+    assert str(err.value) == f"{tmp_path}: no mission folders named Trajectory{{k}} (k = 1, 2, ...; layout snapir)"
 
     (tmp_path / "Trajectory1").mkdir()
     (tmp_path / "Trajectory01").mkdir()
     with pytest.raises(RawLogError) as err:
         list_missions(tmp_path)
-    assert str(err.value) == f"{tmp_path}: folders Trajectory01 and Trajectory1 are both trajectory 1"
+    assert str(err.value) == f"{tmp_path}: Trajectory01 and Trajectory1 are both mission 1"
 
     with pytest.raises(RawLogError) as err:
         read_mission(tmp_path / "Trajectory7", IngestConfig())
@@ -524,7 +525,9 @@ def test_bad_folders(tmp_path):
 
     with pytest.raises(RawLogError) as err:
         read_mission(tmp_path / "trajectory1", IngestConfig())
-    assert str(err.value) == f"{tmp_path / 'trajectory1'}: mission folder name is not TrajectoryK (K = 1, 2, ...)"
+    assert str(err.value) == (
+        f"{tmp_path / 'trajectory1'}: mission folder name is not Trajectory{{k}} (k = 1, 2, ...; layout snapir)"
+    )
 
 
 def test_crlf_and_byte_order_mark_are_read(tmp_path):

@@ -1,13 +1,17 @@
 """Tests of reading a mission from ROS1 and ROS2 bags (stbeamsnet.data.rosbag): bags written with rosbags'
 own writers from a real Snapir mission's first minute read back to the CSV path's arrays."""
 
+import dataclasses
 import math
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from bags import mission_arrays, mission_streams, write_bag, write_topics
+from stbeamsnet.data.ingest import IngestConfig, ingest
+from stbeamsnet.data.rawfiles import DVL_COLUMNS, GT_COLUMNS, IMU_COLUMNS, SNAPIR
 from stbeamsnet.data.rosbag import BagTopics, read_bag
 from stbeamsnet.errors import ConfigError, RawLogError
 
@@ -163,3 +167,27 @@ def test_topic_settings_a_reader_cannot_follow_are_config_errors():
         BagTopics(gt="/imu/data")
     with pytest.raises(ConfigError, match=r"unknown key\(s\) odom in the bag topics"):
         read_bag("anywhere", {"odom": "/odom"})
+
+
+@pytest.mark.parametrize("version, storage", [(2, "sqlite3"), (1, None)], ids=["ros2", "ros1"])
+def test_a_bag_layout_ingests_to_the_csv_paths_table(tmp_path, minute, version, storage):
+    # Times on whole nanoseconds, as a bag's stamps are: both paths then read the same float64 times.
+    minute = tuple(np.column_stack([np.round(a[:, 0] * 1e9) / 1e9, a[:, 1:]]) for a in minute)
+    csv_raw = tmp_path / "csv"
+    folder = csv_raw / "Trajectory1"
+    folder.mkdir(parents=True)
+    for kind, columns, rows in zip(("IMU", "DVL", "GT"), (IMU_COLUMNS, DVL_COLUMNS, GT_COLUMNS), minute):
+        pd.DataFrame(rows, columns=columns).to_csv(
+            folder / f"{kind}_trajectory1.csv", index=False, float_format="%.17g"
+        )
+    bags = tmp_path / "bags"
+    bags.mkdir()
+    write_bag(minute, bag_path(bags, version, "Trajectory1"), version=version, storage=storage)
+    layout = dataclasses.replace(SNAPIR, format="rosbag")
+    out_csv, out_bag = tmp_path / "ingested-csv", tmp_path / "ingested-bag"
+    ingest(csv_raw, out_csv, IngestConfig())
+    assert list(ingest(bags, out_bag, IngestConfig(), layout=layout)) == ["Trajectory1"]  # ".bag" not in the name
+    want, got = pd.read_parquet(out_csv / "Trajectory1.parquet"), pd.read_parquet(out_bag / "Trajectory1.parquet")
+    attitude = ["gt_roll", "gt_pitch", "gt_yaw"]  # through a quaternion and back
+    pd.testing.assert_frame_equal(got.drop(columns=attitude), want.drop(columns=attitude), check_exact=True)
+    np.testing.assert_allclose(got[attitude], want[attitude], rtol=0, atol=1e-9)

@@ -22,15 +22,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from stbeamsnet.data.layout import Layout, dvl_vectors, to_dvl_axes
 from stbeamsnet.data.rawfiles import (
-    DVL_COLUMNS,
     GT_COLUMNS,
     IMU_COLUMNS,
+    SNAPIR,
     ignored_columns,
     list_missions,
     mission_files,
-    read_csv,
+    read_streams,
 )
+from stbeamsnet.data.resample import imu_at_rate
 from stbeamsnet.data.validity import (
     check_dvl,
     dvl_motion_faults,
@@ -49,7 +51,9 @@ HEAD_COLUMNS = ["epoch", "t_s", "dvl_x", "dvl_y", "dvl_z", "dvl_valid", "dvl_fau
 class IngestConfig:
     """Resampling and validation settings of the ingest stage."""
 
-    window: int = 100  # IMU samples per DVL interval after resampling
+    window: int = 100  # IMU samples per DVL interval at imu_rate_hz: the DVL rate the model forecasts at
+    imu_rate_hz: float = 100.0  # the model's IMU rate; an IMU log at another rate is resampled to it
+    imu_rate_range_hz: tuple[float, float] = (40.0, 1000.0)  # IMU logs outside are refused
     max_imu_gap_s: float = 0.05  # a longer hole in the IMU clock is an error, shorter ones are interpolated
     min_epochs: int = 10  # a mission with fewer DVL epochs is refused
     window_tolerance: float = 0.2  # raw IMU samples per DVL interval may differ from window by this fraction
@@ -76,6 +80,11 @@ class IngestConfig:
     def __post_init__(self):
         if self.window < 1 or self.min_epochs < 2 or self.max_imu_gap_s <= 0:
             raise ConfigError(f"ingest: needs window >= 1, min_epochs >= 2 and max_imu_gap_s > 0, got {self}")
+        lo, hi = self.imu_rate_range_hz
+        if not 0 < lo <= self.imu_rate_hz <= hi:
+            raise ConfigError(
+                f"ingest: needs 0 < imu_rate_range_hz[0] <= imu_rate_hz <= imu_rate_range_hz[1], got {self}"
+            )
         if self.invalid_dvl not in ("mask", "refuse"):
             raise ConfigError(f"ingest.invalid_dvl must be 'mask' or 'refuse', got {self.invalid_dvl!r}")
 
@@ -92,28 +101,39 @@ def imu_window_array(table: pd.DataFrame, window: int) -> np.ndarray:
     return flat.reshape(len(table), len(WINDOW_CHANNELS), window).transpose(0, 2, 1)
 
 
-def read_mission(folder: Path, cfg: IngestConfig, notes: list[str] | None = None) -> pd.DataFrame:
-    """Return the canonical table of one mission folder (one row per DVL epoch k >= 1); `notes` gets a line per
-    DVL epoch trimmed (`common_span`)."""
+def read_mission(
+    folder: Path, cfg: IngestConfig, notes: list[str] | None = None, layout: Layout = SNAPIR
+) -> pd.DataFrame:
+    """Return the canonical table of one mission folder or bag (one row per DVL epoch k >= 1); `notes` gets a
+    line per DVL epoch trimmed (`common_span`) and per IMU log resampled."""
     folder = Path(folder)
-    paths = mission_files(folder)
-    imu = read_csv(paths["IMU"], IMU_COLUMNS)
-    dvl = read_csv(paths["DVL"], DVL_COLUMNS, may_be_missing=tuple(DVL_COLUMNS[1:]))
-    gt = read_csv(paths["GT"], GT_COLUMNS)
+    if layout.format == "rosbag":
+        from stbeamsnet.data.rosbag import read_bag  # rosbags is imported only for a bag layout
+
+        paths = {kind: folder for kind in ("IMU", "DVL", "GT")}
+        imu, dvl, gt = read_bag(folder, layout.bag)
+    else:
+        paths, imu, dvl, gt = read_streams(folder, layout)
+    dvl = dvl_vectors(dvl, layout, cfg.dvl_sentinels_mps, cfg.dvl_sentinel_tol_mps)
+    imu = to_dvl_axes(imu, layout)
     dvl = common_span(paths, dvl, imu[:, 0], gt[:, 0], cfg.time_tol_s, notes)
     if len(dvl) < cfg.min_epochs:
         raise RawLogError(paths["DVL"], f"{len(dvl)} DVL epochs, a mission needs at least min_epochs={cfg.min_epochs}")
     # Sentinels and empty cells first, so that the unit check never blames them on cm/s.
     fault = dvl_value_faults(dvl[:, 1:4], cfg.dvl_sentinels_mps, cfg.dvl_sentinel_tol_mps)
     measured = np.where((fault == "")[:, None], dvl[:, 1:4], np.nan)
-    _check_units(paths, imu, np.column_stack([dvl[:, 0], measured]), gt, cfg)
-    _check_clocks(paths, imu[:, 0], dvl[:, 0], gt[:, 0], cfg)
+    names = {"IMU": layout.columns("IMU"), "GT": layout.columns("GT")}
+    _check_units(paths, imu, np.column_stack([dvl[:, 0], measured]), gt, cfg, names)
+    _check_spans(paths, imu[:, 0], dvl[:, 0], gt[:, 0], cfg)
     gt_speed = np.interp(dvl[:, 0], gt[:, 0], np.linalg.norm(gt[:, 4:7], axis=1))
     fault = dvl_motion_faults(dvl[:, 0], dvl[:, 1:4], fault, gt_speed, cfg)
     check_dvl(paths["DVL"], dvl, fault, gt_speed, cfg)
-    findings = imu_findings(paths["IMU"], imu, dvl[:, 0], gt, cfg)
+    # The IMU's own faults are judged at its own rate: a frozen channel is exactly constant only there.
+    findings = imu_findings(paths["IMU"], imu, dvl[:, 0], gt, cfg, names["IMU"])
     if findings:
         raise findings[0].error()
+    imu = imu_at_rate(paths["IMU"], imu, cfg.imu_rate_hz, cfg.imu_rate_range_hz, notes)
+    _check_rates(paths, imu[:, 0], dvl[:, 0], cfg)
     return _align(imu, dvl, gt, cfg.window, fault)
 
 
@@ -122,7 +142,7 @@ def common_span(
 ) -> np.ndarray:
     """Return the DVL rows without a first or last epoch that lies outside the IMU's or the GT's span by more
     than `tol` and no more than one of that stream's sample periods: streams exported a sample apart (the IMU
-    stopping 10 ms before the last DVL epoch). Farther out, an epoch stays, for _check_clocks to refuse."""
+    stopping 10 ms before the last DVL epoch). Farther out, an epoch stays, for _check_spans to refuse."""
     keep = np.ones(len(dvl), dtype=bool)
     t_dvl = dvl[:, 0]
     for t in (t_imu, t_gt):
@@ -142,7 +162,7 @@ def common_span(
 
 
 def ingest(
-    raw_dir: Path, out_dir: Path, cfg: IngestConfig, notes: list[str] | None = None
+    raw_dir: Path, out_dir: Path, cfg: IngestConfig, notes: list[str] | None = None, layout: Layout = SNAPIR
 ) -> dict[str, dict[str, int]]:
     """Return {mission: {DVL fault: invalid epochs}} after writing out_dir/<mission>.parquet for every mission;
     `notes` gets read_mission's.
@@ -152,13 +172,13 @@ def ingest(
     old out_dir as it was and no partial output.
     """
     raw_dir, out_dir = Path(raw_dir), Path(out_dir)
-    missions = list_missions(raw_dir)
+    missions = list_missions(raw_dir, layout)
     raw, out = raw_dir.resolve(), out_dir.resolve()
     if out == raw or out in raw.parents:
         raise RawLogError(out_dir, f"output folder would replace the raw folder {raw_dir}")
     if out_dir.exists() and not out_dir.is_dir():
         raise RawLogError(out_dir, "output path exists and is not a folder")
-    tables = [(name, read_mission(folder, cfg, notes)) for name, folder in missions]
+    tables = [(name, read_mission(folder, cfg, notes, layout)) for name, folder in missions]
 
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tag = f"{os.getpid()}-{secrets.token_hex(4)}"
@@ -182,14 +202,15 @@ def ingest(
     return {name: fault_counts(table["dvl_fault"]) for name, table in tables}
 
 
-def ignored(raw_dir: Path) -> str:
+def ignored(raw_dir: Path, layout: Layout = SNAPIR) -> str:
     """Return one line of the columns each mission's files hold beyond the layout's ('' when none):
     'Trajectory3 DVL: Temp [C]; ...'."""
-    layout = {"IMU": IMU_COLUMNS, "DVL": DVL_COLUMNS, "GT": GT_COLUMNS}
+    if layout.format != "csv":
+        return ""
     parts = []
-    for name, folder in list_missions(Path(raw_dir)):
-        for kind, path in mission_files(folder).items():
-            extra = ignored_columns(path, layout[kind])
+    for name, folder in list_missions(Path(raw_dir), layout):
+        for kind, path in mission_files(folder, layout).items():
+            extra = ignored_columns(path, layout.columns(kind))
             if extra:
                 parts.append(f"{name} {kind}: {', '.join(extra)}")
     return "; ".join(parts)
@@ -198,8 +219,17 @@ def ignored(raw_dir: Path) -> str:
 # ---------------------------------------------------------------- content checks
 
 
-def _check_units(paths: dict[str, Path], imu: np.ndarray, dvl: np.ndarray, gt: np.ndarray, cfg: IngestConfig) -> None:
-    """Raise RawLogError when a log's values are in obviously wrong units."""
+def _check_units(
+    paths: dict[str, Path],
+    imu: np.ndarray,
+    dvl: np.ndarray,
+    gt: np.ndarray,
+    cfg: IngestConfig,
+    names: dict[str, list[str]] | None = None,
+) -> None:
+    """Raise RawLogError when a log's values, in SI units by now, are in obviously wrong units: the file's or
+    the layout's. `names`: the IMU's and GT's columns as the layout names them."""
+    names = names or {"IMU": IMU_COLUMNS, "GT": GT_COLUMNS}
     lo, hi = cfg.acc_norm_range_mps2
     acc_norm = np.linalg.norm(imu[:, 1:4], axis=1).mean()
     if not lo <= acc_norm <= hi:
@@ -213,7 +243,7 @@ def _check_units(paths: dict[str, Path], imu: np.ndarray, dvl: np.ndarray, gt: n
         row, col = divmod(int(np.argmax(gyro > cfg.gyro_max_radps)), 3)
         raise RawLogError(
             paths["IMU"],
-            f"|{IMU_COLUMNS[4 + col]}| = {gyro[row, col]:.4g} exceeds gyro_max_radps="
+            f"|{names['IMU'][4 + col]}| = {gyro[row, col]:.4g} exceeds gyro_max_radps="
             f"{cfg.gyro_max_radps}; is the gyro in deg/s?",
             row + 2,
         )
@@ -247,12 +277,12 @@ def _check_units(paths: dict[str, Path], imu: np.ndarray, dvl: np.ndarray, gt: n
             row = int(np.argmax(out))
             raise RawLogError(
                 paths["GT"],
-                f"{GT_COLUMNS[col]} = {gt[row, col]:.6g} is outside [{lo:.4g}, {hi:.4g}]; is it in degrees?",
+                f"{names['GT'][col]} = {gt[row, col]:.6g} is outside [{lo:.4g}, {hi:.4g}]; is it in degrees?",
                 row + 2,
             )
 
 
-def _check_clocks(
+def _check_spans(
     paths: dict[str, Path], t_imu: np.ndarray, t_dvl: np.ndarray, t_gt: np.ndarray, cfg: IngestConfig
 ) -> None:
     """Raise RawLogError when the IMU clock has a hole or the IMU and GT do not cover every DVL epoch."""
@@ -282,17 +312,21 @@ def _check_clocks(
                 row + 2,
             )
 
-    # Raw IMU samples in each interval (t_{k-1}, t_k]: a wrong IMU rate or a DVL dropout shows here.
+
+def _check_rates(paths: dict[str, Path], t_imu: np.ndarray, t_dvl: np.ndarray, cfg: IngestConfig) -> None:
+    """Raise RawLogError when the DVL is not at the model's rate, imu_rate_hz / window, or an interval holds
+    too few or too many IMU samples (a DVL dropout or a doubled epoch); t_imu at imu_rate_hz by now."""
+    # IMU samples in each interval (t_{k-1}, t_k]: a DVL at another rate or a DVL dropout shows here.
     counts = np.diff(np.searchsorted(t_imu, t_dvl, side="right"))
     lo, hi = cfg.window * (1 - cfg.window_tolerance), cfg.window * (1 + cfg.window_tolerance)
     typical = float(np.median(counts))
     if not lo <= typical <= hi:
-        rate_hz = 1 / float(np.median(dt))
+        dvl_hz, model_hz = 1 / float(np.median(np.diff(t_dvl))), cfg.imu_rate_hz / cfg.window
         raise RawLogError(
-            paths["IMU"],
-            f"about {typical:.0f} IMU samples per DVL interval ({rate_hz:.4g} Hz IMU, "
-            f"{1 / float(np.median(np.diff(t_dvl))):.4g} Hz DVL) but window="
-            f"{cfg.window} +- {cfg.window_tolerance:.0%}",
+            paths["DVL"],
+            f"DVL at {dvl_hz:.4g} Hz, the model forecasts at {model_hz:.4g} Hz (ingest.imu_rate_hz / ingest.window "
+            f"= {cfg.imu_rate_hz:g} / {cfg.window}, +- {cfg.window_tolerance:.0%}); a study of {dvl_hz:.3g} Hz DVL "
+            f"missions sets ingest.window={round(cfg.imu_rate_hz / dvl_hz)}",
         )
     off = (counts < lo) | (counts > hi)
     if off.any():

@@ -1,9 +1,10 @@
-"""Raw mission folders and their CSV logs: the layout of the public Snapir logs, read into arrays.
+"""Raw mission folders and their CSV logs, read into arrays as a layout (data/layout.py) declares them.
 
-A raw folder holds missions `TrajectoryK/` with `IMU_trajectoryK.csv` (~100 Hz), `DVL_trajectoryK.csv`
-(~1 Hz) and `GT_trajectoryK.csv` (~1 Hz). Every problem raises RawLogError with a one-line message
-naming the file and, where there is one, the line. Columns beyond the layout's are not read (`ignored_columns`
-names them), and blank lines at a file's end are not rows.
+In the default layout, the public Snapir logs', a raw folder holds missions `TrajectoryK/` with
+`IMU_trajectoryK.csv` (~100 Hz), `DVL_trajectoryK.csv` (~1 Hz) and `GT_trajectoryK.csv` (~1 Hz). Every
+problem raises RawLogError with a one-line message naming the file and, where there is one, the line.
+Columns beyond the layout's are not read (`ignored_columns` names them), and blank lines at a file's end
+are not rows.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from stbeamsnet.data.layout import Layout
 from stbeamsnet.errors import RawLogError
 
 IMU_COLUMNS = [
@@ -42,49 +44,52 @@ GT_COLUMNS = [
     "Pitch [rad]",
     "Yaw [rad]",
 ]
-MISSION_RE = re.compile(r"Trajectory(\d+)")
 KINDS = ("IMU", "DVL", "GT")
+SNAPIR = Layout()  # the public Snapir logs' layout, the simulator's and every default
 
 
-def list_missions(raw_dir: Path) -> list[tuple[str, Path]]:
-    """Return [(name, folder), ...] of the TrajectoryK folders in raw_dir, sorted by K."""
+def list_missions(raw_dir: Path, layout: Layout = SNAPIR) -> list[tuple[str, Path]]:
+    """Return [(name, path), ...] of the missions in raw_dir, sorted by their number k: the folders (csv) or
+    bags (rosbag: a ROS1 file or a ROS2 folder) named as the layout's `mission`."""
     raw_dir = Path(raw_dir)
     if not raw_dir.exists():
         raise RawLogError(raw_dir, "raw folder does not exist")
     if not raw_dir.is_dir():
         raise RawLogError(raw_dir, "is not a folder")
+    pattern = layout.mission_re()
     by_k: dict[int, Path] = {}
     for p in sorted(raw_dir.iterdir()):
-        m = MISSION_RE.fullmatch(p.name)
-        if not (m and p.is_dir()):
+        m = pattern.fullmatch(p.name.removesuffix(".bag") if layout.format == "rosbag" else p.name)
+        if not (m and (p.is_dir() or layout.format == "rosbag")):
             continue
         k = int(m.group(1))
         if k in by_k:
-            raise RawLogError(raw_dir, f"folders {by_k[k].name} and {p.name} are both trajectory {k}")
+            raise RawLogError(raw_dir, f"{by_k[k].name} and {p.name} are both mission {k}")
         by_k[k] = p
     if not by_k:
-        raise RawLogError(raw_dir, "no mission folders named TrajectoryK (K = 1, 2, ...)")
-    return [(by_k[k].name, by_k[k]) for k in sorted(by_k)]
+        what = "folders" if layout.format == "csv" else "bags"
+        raise RawLogError(raw_dir, f"no mission {what} named {layout.mission} (k = 1, 2, ...; layout {layout.name})")
+    return [(by_k[k].name.removesuffix(".bag"), by_k[k]) for k in sorted(by_k)]
 
 
-def mission_files(folder: Path) -> dict[str, Path]:
+def mission_files(folder: Path, layout: Layout = SNAPIR) -> dict[str, Path]:
     """Return {kind: path} of the three logs of a mission folder, refusing missing or misnamed files."""
     if not folder.exists():
         raise RawLogError(folder, "mission folder does not exist")
     if not folder.is_dir():
         raise RawLogError(folder, "mission path is not a folder")
-    m = MISSION_RE.fullmatch(folder.name)
+    m = layout.mission_re().fullmatch(folder.name)
     if not m:
-        raise RawLogError(folder, "mission folder name is not TrajectoryK (K = 1, 2, ...)")
+        raise RawLogError(folder, f"mission folder name is not {layout.mission} (k = 1, 2, ...; layout {layout.name})")
     k = int(m.group(1))
     names = sorted(p.name for p in folder.iterdir())
     paths = {}
-    for kind in KINDS:
-        want = f"{kind}_trajectory{k}.csv"
-        pattern = re.compile(rf"{kind}_trajectory(\d+)\.csv", re.IGNORECASE)
+    for kind, stream in (("IMU", layout.imu), ("DVL", layout.dvl), ("GT", layout.gt)):
+        want = stream.file.format(k=k)
+        pattern = re.compile(re.escape(stream.file).replace(re.escape("{k}"), r"(\d+)"), re.IGNORECASE)
         others = [n for n in names if (hit := pattern.fullmatch(n)) and int(hit.group(1)) != k]
         if others:
-            raise RawLogError(folder / others[0], f"file is named for another trajectory; {folder.name} expects {want}")
+            raise RawLogError(folder / others[0], f"file is named for another mission; {folder.name} expects {want}")
         path = folder / want
         if not path.exists():
             near = [n for n in names if n.lower() == want.lower()]
@@ -96,8 +101,22 @@ def mission_files(folder: Path) -> dict[str, Path]:
     return paths
 
 
-def read_csv(path: Path, columns: list[str], may_be_missing: tuple[str, ...] = ()) -> np.ndarray:
-    """Return the file's values as float64 (rows, len(columns)), columns in the given order.
+def read_streams(folder: Path, layout: Layout = SNAPIR) -> tuple[dict[str, Path], np.ndarray, np.ndarray, np.ndarray]:
+    """Return a mission folder's paths and its IMU, DVL and GT rows in SI units and the canonical column order
+    (IMU_COLUMNS, DVL_COLUMNS, GT_COLUMNS); a beam-logging DVL's rows are its beams', for layout.dvl_vectors."""
+    paths = mission_files(folder, layout)
+    dvl_columns = layout.columns("DVL")
+    imu = read_csv(paths["IMU"], layout.columns("IMU"), scale=layout.scale("IMU"))
+    dvl = read_csv(paths["DVL"], dvl_columns, may_be_missing=tuple(dvl_columns[1:]), scale=layout.scale("DVL"))
+    gt = read_csv(paths["GT"], layout.columns("GT"), scale=layout.scale("GT"))
+    return paths, imu, dvl, gt
+
+
+def read_csv(
+    path: Path, columns: list[str], may_be_missing: tuple[str, ...] = (), scale: np.ndarray | None = None
+) -> np.ndarray:
+    """Return the file's values as float64 (rows, len(columns)), columns in the given order, each times its
+    `scale` (the layout's units to SI; none: as they are).
 
     Cells of the `may_be_missing` columns may be empty, NaN or infinite (an invalid measurement, which
     the caller judges); they come back as NaN or inf. A line with fewer fields than the header is
@@ -138,6 +157,8 @@ def read_csv(path: Path, columns: list[str], may_be_missing: tuple[str, ...] = (
         if fields < len(header):  # pandas reads a truncated line as missing cells
             raise RawLogError(path, f"truncated line: {fields} of {len(header)} fields", line)
 
+    if scale is not None:
+        values = values * scale
     t = values[:, 0]
     dt = np.diff(t)
     if (dt <= 0).any():

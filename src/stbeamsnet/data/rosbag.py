@@ -22,41 +22,15 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import Stores, get_typestore
 
+from stbeamsnet.data.layout import BagTopics
 from stbeamsnet.data.rawfiles import DVL_COLUMNS, GT_COLUMNS, IMU_COLUMNS
 from stbeamsnet.errors import ConfigError, RawLogError
-
-POSITIONS = ("lon_lat_alt_rad",)
-
-
-@dataclass(frozen=True)
-class BagTopics:
-    """Where a bag holds the mission's streams, and how its stamps and fields read."""
-
-    imu: str = "/imu/data"  # sensor_msgs/msg/Imu
-    dvl: str = "/dvl/twist"  # geometry_msgs/msg/TwistStamped or TwistWithCovarianceStamped
-    gt: str = "/gt/odometry"  # nav_msgs/msg/Odometry
-    position: str = "lon_lat_alt_rad"  # what pose.pose.position holds; local ENU/NED is not supported yet
-    receive_time: bool = False  # False: the header stamp; True: the time the bag recorded the message
-    t0_ns: int | None = 0  # subtracted from every stamp; None: the earliest stamp of the three topics
-    yaw_min_rad: float = 0.0  # yaw lies in [yaw_min_rad, yaw_min_rad + 2 pi); -pi gives atan2's range
-
-    def __post_init__(self):
-        if self.position not in POSITIONS:
-            raise ConfigError(
-                f"rosbag: position {self.position!r} is not supported; only 'lon_lat_alt_rad' (odometry "
-                "position = longitude, latitude [rad], altitude [m], as the Snapir GT), a local ENU/NED is not yet"
-            )
-        if len({self.imu, self.dvl, self.gt}) < 3:
-            raise ConfigError(
-                f"rosbag: imu, dvl and gt need topics of their own, got {self.imu}, {self.dvl}, {self.gt}"
-            )
 
 
 def _xyz(v) -> tuple[float, float, float]:
@@ -90,9 +64,10 @@ def as_topics(topics: BagTopics | Mapping) -> BagTopics:
     return BagTopics(**topics)
 
 
-def read_bag(path: Path | str, topics: BagTopics | Mapping = BagTopics()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return (imu, dvl, gt) float64 arrays (N, 7), (M, 4), (L, 10) of a bag, as read_csv gives the three logs."""
-    path, topics = Path(path), as_topics(topics)
+def read_bag(path: Path | str, topics: BagTopics | Mapping | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (imu, dvl, gt) float64 arrays (N, 7), (M, 4), (L, 10) of a bag, as read_csv gives the three logs;
+    `topics` BagTopics()'s by default."""
+    path, topics = Path(path), as_topics(BagTopics() if topics is None else topics)
     names = {"imu": topics.imu, "dvl": topics.dvl, "gt": topics.gt}
     if not path.exists():
         raise RawLogError(path, "bag does not exist")

@@ -189,8 +189,11 @@ class Finding:
         return RawLogError(self.path, self.problem, self.lines)
 
 
-def imu_findings(path: Path, imu: np.ndarray, t_dvl: np.ndarray, gt: np.ndarray, cfg) -> list[Finding]:
-    """Return every faulty stretch of the IMU log, in the order of IMU_CHECKS (empty when the log is sound)."""
+def imu_findings(
+    path: Path, imu: np.ndarray, t_dvl: np.ndarray, gt: np.ndarray, cfg, names: list[str] = IMU_COLUMNS
+) -> list[Finding]:
+    """Return every faulty stretch of the IMU log, in the order of IMU_CHECKS (empty when the log is sound);
+    `names`: the IMU's columns as the layout names them."""
     t = imu[:, 0]
     first_row = np.searchsorted(t, t_dvl, side="right")  # interval k (t_{k-1}, t_k] holds rows [k-1] .. [k] - 1
 
@@ -200,11 +203,11 @@ def imu_findings(path: Path, imu: np.ndarray, t_dvl: np.ndarray, gt: np.ndarray,
 
     out = []
     for c in range(1, 7):
-        out += _frozen(path, t, imu[:, c], IMU_COLUMNS[c], cfg.max_frozen_s, epochs)
+        out += _frozen(path, t, imu[:, c], names[c], cfg.max_frozen_s, epochs)
     for c in range(1, 7):
-        out += _saturated(path, t, imu[:, c], IMU_COLUMNS[c], cfg.max_saturated_s, epochs)
-    out += _acc_norm(path, imu, t_dvl, first_row, cfg)
-    out += _gyro_gt(path, imu, t_dvl, gt, first_row, cfg)
+        out += _saturated(path, t, imu[:, c], names[c], cfg.max_saturated_s, epochs)
+    out += _acc_norm(path, imu, t_dvl, first_row, cfg, names)
+    out += _gyro_gt(path, imu, t_dvl, gt, first_row, cfg, names)
     return out
 
 
@@ -272,7 +275,7 @@ def acc_norm_by_interval(imu: np.ndarray, first_row: np.ndarray) -> np.ndarray:
     return interval_means(np.linalg.norm(imu[:, 1:4], axis=1), first_row)
 
 
-def _acc_norm(path, imu, t_dvl, first_row, cfg) -> list[Finding]:
+def _acc_norm(path, imu, t_dvl, first_row, cfg, names) -> list[Finding]:
     lo, hi = cfg.acc_norm_interval_range_mps2
     norm = acc_norm_by_interval(imu, first_row)
     outside = (norm < lo) | (norm > hi)
@@ -288,7 +291,7 @@ def _acc_norm(path, imu, t_dvl, first_row, cfg) -> list[Finding]:
                 (int(first_row[a]) + 2, int(first_row[b + 1]) + 1),
                 f"mean |ACC| over t = {t_dvl[a]:.6g} .. {t_dvl[b + 1]:.6g} s is {norm[a : b + 1].min():.4g} .. "
                 f"{norm[a : b + 1].max():.4g} m/s^2, outside acc_norm_interval_range_mps2=[{lo}, {hi}] around gravity; "
-                f"{IMU_COLUMNS[1 + c]} moved most ({inside[c]:.3g} elsewhere, {during[c]:.3g} here)",
+                f"{names[1 + c]} moved most ({inside[c]:.3g} elsewhere, {during[c]:.3g} here)",
                 b - a + 1,
             )
         )
@@ -319,7 +322,7 @@ def gyro_gt_ratios(imu: np.ndarray, t_dvl: np.ndarray, gt: np.ndarray, window_s:
     return out
 
 
-def _gyro_gt(path, imu, t_dvl, gt, first_row, cfg) -> list[Finding]:
+def _gyro_gt(path, imu, t_dvl, gt, first_row, cfg, names) -> list[Finding]:
     lo, hi = cfg.gyro_gt_ratio_range
     out = []
     for axis, a, b, rms_gyro, rms_gt in gyro_gt_ratios(imu, t_dvl, gt, cfg.gyro_gt_window_s, cfg.min_gt_rate_radps):
@@ -332,7 +335,7 @@ def _gyro_gt(path, imu, t_dvl, gt, first_row, cfg) -> list[Finding]:
                 "gyro_gt",
                 path,
                 (int(first_row[a]) + 2, int(first_row[b + 1]) + 1),
-                f"RMS of {IMU_COLUMNS[4 + axis]} over t = {t_dvl[a]:.6g} .. {t_dvl[b + 1]:.6g} s is {ratio:.3g} times "
+                f"RMS of {names[4 + axis]} over t = {t_dvl[a]:.6g} .. {t_dvl[b + 1]:.6g} s is {ratio:.3g} times "
                 f"the RMS GT {list(GT_ANGLES)[axis]} rate (allowed {lo} .. {hi}); {hint}",
                 b - a + 1,
             )
