@@ -55,6 +55,7 @@ stages:
       - dataset
       - outage
       - ingest.window
+      - ingest.imu_rate_hz
     outs:
       - ${paths.dataset}
 

@@ -29,6 +29,7 @@ ingest:
   imu_rate_range_hz:
   - 40.0
   - 1000.0
+  max_dvl_rate_hz: 10.0
   max_imu_gap_s: 0.05
   min_epochs: 10
   window_tolerance: 0.2

@@ -39,6 +39,7 @@ ingest:                   # every threshold passes the nine real Snapir logs
   window: 100             # IMU samples per DVL interval at imu_rate_hz: the DVL rate the model forecasts at (1 Hz)
   imu_rate_hz: 100.0      # the model's IMU rate; a log at another rate is resampled to it (data/resample.py)
   imu_rate_range_hz: [40.0, 1000.0]   # IMU logs outside are refused
+  max_dvl_rate_hz: 10.0   # a DVL at m = 1, 2, ... times the model's rate, up to this, is forecast at its own rate
   max_imu_gap_s: 0.05     # a longer hole in the IMU clock is refused; shorter ones are interpolated
   min_epochs: 10          # a mission with fewer DVL epochs is refused
   window_tolerance: 0.2   # raw IMU samples per DVL interval may differ from window by this fraction

@@ -20,6 +20,7 @@ def main(cfg) -> None:
         to_dataclass(OutageConfig, cfg.outage, "outage"),
         seed=cfg.seed,
         window=cfg.ingest.window,
+        imu_rate_hz=cfg.ingest.imu_rate_hz,
     )
     print(
         f"dataset: {summary['n_samples']} samples, {summary['n_outage']} outage epochs, "

@@ -160,7 +160,9 @@ def build_holdout(
         ingest(tmp / "raw", tmp / "ingested", ingest_cfg)
         for k in range(1, cfg.n_missions + 1):  # the raw layout's names are the development missions'
             (tmp / "ingested" / f"Trajectory{k}.parquet").rename(tmp / "ingested" / f"{PREFIX}{k}.parquet")
-        return make_dataset(tmp / "ingested", tmp / "dataset", given, outage, seed=cfg.seed, window=ingest_cfg.window)
+        return make_dataset(
+            tmp / "ingested", tmp / "dataset", given, outage, cfg.seed, ingest_cfg.window, ingest_cfg.imu_rate_hz
+        )
 
 
 def forecast_all(

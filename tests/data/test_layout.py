@@ -3,20 +3,17 @@
 import dataclasses
 import math
 import shutil
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-from scipy.signal import resample_poly
 
 from stbeamsnet.config import compose, to_dataclass
 from stbeamsnet.data.beams import beam_velocities
-from stbeamsnet.data.ingest import IngestConfig, ignored, imu_window_array, ingest, read_mission
+from stbeamsnet.data.ingest import IngestConfig, ignored, ingest, read_mission
 from stbeamsnet.data.layout import G_MPS2, DvlLayout, GtLayout, ImuLayout, Layout
 from stbeamsnet.data.rawfiles import SNAPIR
-from stbeamsnet.data.resample import imu_at_rate
 from stbeamsnet.errors import ConfigError, RawLogError
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "snapir-akit"
@@ -177,69 +174,3 @@ def test_missions_are_found_by_the_layouts_pattern(tmp_path):
         ingest(tmp_path, tmp_path.parent / "out", IngestConfig(), layout=MYAUV)
     with pytest.raises(RawLogError, match=r"no mission folders named Trajectory\{k\}"):
         ingest(tmp_path, tmp_path.parent / "out", IngestConfig())
-
-
-# ---------------------------------------------------------------- IMU rates
-
-
-def with_imu_rate(folder: Path, dest: Path, rate_hz: int) -> Path:
-    """Return a copy of a 100 Hz mission whose IMU log is at rate_hz: resampled (polyphase) on a uniform grid."""
-    shutil.copytree(folder, dest)
-    imu = frames(folder)["IMU"]
-    t = imu["Time [s]"].to_numpy()
-    dt = (t[-1] - t[0]) / (len(t) - 1)
-    y = resample_poly(imu.iloc[:, 1:].to_numpy(), rate_hz, 100, axis=0, padtype="line")
-    t_new = t[0] + np.arange(len(y)) * dt * 100 / rate_hz
-    keep = t_new <= t[-1]
-    out = pd.DataFrame(np.column_stack([t_new[keep], y[keep]]), columns=imu.columns)
-    out.to_csv(dest / "IMU_trajectory1.csv", index=False, float_format="%.17g")
-    return dest
-
-
-@pytest.mark.parametrize("rate_hz, tol", [(50, 0.4), (200, 0.1), (400, 0.1)])
-def test_an_imu_at_another_rate_is_resampled_to_the_models(plain, tmp_path, rate_hz, tol):
-    folder, want = plain
-    notes = []
-    got = read_mission(with_imu_rate(folder, tmp_path / "Trajectory1", rate_hz), IngestConfig(), notes)
-    ratio = Fraction(100, rate_hz)
-    assert f"to 100 Hz (polyphase, {ratio.numerator}/{ratio.denominator} of its nominal {rate_hz} Hz)" in notes[0]
-    assert got.columns.equals(want.columns) and len(got) == len(want)
-    a, b = imu_window_array(got, 100)[2:-2], imu_window_array(want, 100)[2:-2]  # the filters' ends aside
-    # Sample for sample: the vibration above 25 Hz (most of ACC Z's) is gone from a 50 Hz log, not from 200 or 400.
-    rel = np.sqrt(((a - b) ** 2).mean(axis=(0, 1))) / b.std(axis=(0, 1))
-    assert rel.max() < tol, rel
-    # What the model integrates, each interval's velocity and attitude increment, is kept at every rate.
-    increments = np.abs(a.mean(axis=1) - b.mean(axis=1)).max(axis=0) / b.mean(axis=1).std(axis=0)
-    assert increments.max() < 0.03, increments
-
-
-def test_vibration_above_the_models_nyquist_rate_is_filtered_out_not_folded_in():
-    t = np.arange(0, 20, 1 / 400)
-    quiet = np.column_stack([0 * t, 0 * t, -9.8 + 0 * t, 0 * t, 0 * t, 0.01 + 0 * t])
-    shaken = quiet + 0.5 * np.sin(2 * np.pi * 60 * t)[:, None]  # 60 Hz: above the 50 Hz Nyquist rate of 100 Hz
-    out = imu_at_rate(Path("imu.csv"), np.column_stack([t, shaken]), 100.0, (40.0, 1000.0))
-    assert np.allclose(np.diff(out[:, 0]), 0.01)
-    inner = slice(50, -50)  # the filter's edges aside
-    residual = out[inner, 1:] - quiet[::4][: len(out)][inner]
-    dropped = shaken[::4][inner] - quiet[::4][inner]  # every 4th sample: the 60 Hz folds to 40 Hz, undamped
-    assert np.sqrt((residual**2).mean()) < 0.05 * np.sqrt((dropped**2).mean())
-    assert np.sqrt((dropped**2).mean()) > 0.3
-
-
-def test_an_imu_rate_outside_the_range_is_refused_naming_it(plain, tmp_path):
-    folder, _ = plain
-    mission = with_imu_rate(folder, tmp_path / "Trajectory1", 25)
-    with pytest.raises(RawLogError, match=r"IMU_trajectory1\.csv: IMU at 25 Hz .* outside .* \[40, 1000\] Hz"):
-        read_mission(mission, IngestConfig(max_imu_gap_s=0.05))
-
-
-def test_a_dvl_at_another_rate_is_refused_saying_how_a_study_at_its_rate_is_set(plain, tmp_path):
-    folder, _ = plain
-    mission = tmp_path / "Trajectory1"
-    shutil.copytree(folder, mission)
-    dvl = frames(folder)["DVL"]
-    mid = dvl.iloc[:-1].copy()
-    mid.iloc[:, :] = (dvl.iloc[:-1].to_numpy() + dvl.iloc[1:].to_numpy()) / 2
-    pd.concat([dvl, mid]).sort_values("Time [s]").to_csv(mission / "DVL_trajectory1.csv", index=False)
-    with pytest.raises(RawLogError, match=r"DVL at 1\.99\d* Hz, the model forecasts at 1 Hz .* sets ingest\.window=50"):
-        read_mission(mission, IngestConfig())

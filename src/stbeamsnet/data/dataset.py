@@ -36,6 +36,8 @@ from stbeamsnet.data.validity import epoch_validity, fault_counts, usable_rows
 from stbeamsnet.errors import ConfigError, InputError
 from stbeamsnet.io import atomic_dir, write_json
 
+PHASE_EPOCHS = 1_000_000  # phase p of a faster DVL numbers its epochs from p * PHASE_EPOCHS + 1: one key per sample
+
 
 @dataclass(frozen=True)
 class OutageConfig:
@@ -148,32 +150,66 @@ def build_windows(
     }
 
 
+def phases(table: pd.DataFrame, period_s: float) -> list[pd.DataFrame]:
+    """Return a mission's table as the m model-rate sequences of a DVL at m times the model's rate (1 / period_s):
+    phase p holds every m-th epoch from its p-th row, epochs renumbered 1, 2, ... (the table itself when m = 1).
+
+    Ingest gives every epoch k of such a DVL the IMU of the model's interval (t_{k-m}, t_k], so each phase is a
+    mission at the model's rate: its past vectors are one model interval apart, and all m phases together
+    forecast every epoch at the DVL's own rate. Their samples stay one mission's, phase after phase."""
+    t_s = table["t_s"].to_numpy(np.float64)
+    m = max(1, round(period_s / float(np.median(np.diff(t_s))))) if len(t_s) > 1 else 1
+    if m == 1:
+        return [table]
+    out = []
+    for p in range(m):
+        part = table.iloc[p::m].reset_index(drop=True)
+        out.append(part.assign(epoch=np.arange(1, len(part) + 1, dtype=np.int64)))
+    return out
+
+
 def make_dataset(
-    ingested_dir: Path, out_dir: Path, dataset: DatasetConfig, outage: OutageConfig, seed: int, window: int
+    ingested_dir: Path,
+    out_dir: Path,
+    dataset: DatasetConfig,
+    outage: OutageConfig,
+    seed: int,
+    window: int,
+    imu_rate_hz: float = 100.0,
 ) -> dict:
-    """Write `samples.npz` and `summary.json` for every ingested mission; return the summary."""
+    """Write `samples.npz` and `summary.json` for every ingested mission; return the summary. A DVL faster than
+    the model's rate, imu_rate_hz / window, is forecast at its own rate through its `phases`."""
     check_scenario(dataset, outage)
     tables = sorted(Path(ingested_dir).glob("*.parquet"), key=lambda p: mission_order(p.stem))
     if not tables:
         raise InputError(f"{ingested_dir}: no ingested missions (*.parquet); run the ingest stage")
     loaded = [(path, pd.read_parquet(path)) for path in tables]
     valids = [epoch_validity(table, path) for path, table in loaded]
-    # The IMU axes against the DVL's, from the measured vectors: each mission's from the other missions alone.
+    split = [phases(table, window / imu_rate_hz) for _, table in loaded]
+    # The IMU axes against the DVL's, from the measured vectors: each mission's from the other missions alone
+    # (a faster DVL's first phase: the others are the same mission's).
     logs = [
         (
-            imu_window_array(table, window),
-            measured(table, dataset, mission_seed(seed, path.stem)),
-            ok,
-            interval_s(table),
+            imu_window_array(parts[0], window),
+            measured(parts[0], dataset, mission_seed(seed, path.stem)),
+            ok[:: len(parts)],
+            interval_s(parts[0]),
         )
-        for (path, table), ok in zip(loaded, valids)
+        for (path, _), parts, ok in zip(loaded, split, valids)
     ]
     axes, axes_error = choose_axes(logs, dataset.levelling, [path.stem for path, _ in loaded])
     parts, missions = [], []
-    for (path, table), valid in zip(loaded, valids):
-        part = build_windows(table, path.stem, dataset, outage, mission_seed(seed, path.stem), window, valid, axes)
+    for (path, table), valid, sequences in zip(loaded, valids, split):
+        m = len(sequences)
+        mine = []
+        for p, sequence in enumerate(sequences):
+            rng = mission_seed(seed, path.stem if p == 0 else f"{path.stem}/phase{p}")
+            part = build_windows(sequence, path.stem, dataset, outage, rng, window, valid[p::m], axes)
+            part["epoch"] = part["epoch"] + p * PHASE_EPOCHS
+            mine.append(part)
+        part = concat(mine)
         parts.append(part)
-        scheduled = outage_mask(table["epoch"].to_numpy()[dataset.n_past :], outage)
+        scheduled = sum(int(outage_mask(q["epoch"].to_numpy()[dataset.n_past :], outage).sum()) for q in sequences)
         missions.append(
             {
                 "mission": path.stem,
@@ -184,8 +220,9 @@ def make_dataset(
                 "mean_speed_mps": float(np.linalg.norm(part["target"], axis=1).mean()),
                 "invalid_epochs": int((~valid).sum()),
                 "invalid_by_check": fault_counts(table["dvl_fault"]),
-                "dropped_samples": int(max(len(table) - dataset.n_past, 0) - len(part["target"])),
-                "dropped_outage_epochs": int(scheduled.sum() - part["is_outage"].sum()),
+                "dropped_samples": int(sum(max(len(q) - dataset.n_past, 0) for q in sequences) - len(part["target"])),
+                "dropped_outage_epochs": int(scheduled - part["is_outage"].sum()),
+                **({"dvl_phases": m} if m > 1 else {}),  # the DVL at m times the model's rate
             }
         )
     samples = concat(parts)

@@ -54,6 +54,7 @@ class IngestConfig:
     window: int = 100  # IMU samples per DVL interval at imu_rate_hz: the DVL rate the model forecasts at
     imu_rate_hz: float = 100.0  # the model's IMU rate; an IMU log at another rate is resampled to it
     imu_rate_range_hz: tuple[float, float] = (40.0, 1000.0)  # IMU logs outside are refused
+    max_dvl_rate_hz: float = 10.0  # a DVL at m times the model's rate (m = 1, 2, ...) up to this is forecast at its own
     max_imu_gap_s: float = 0.05  # a longer hole in the IMU clock is an error, shorter ones are interpolated
     min_epochs: int = 10  # a mission with fewer DVL epochs is refused
     window_tolerance: float = 0.2  # raw IMU samples per DVL interval may differ from window by this fraction
@@ -81,7 +82,7 @@ class IngestConfig:
         if self.window < 1 or self.min_epochs < 2 or self.max_imu_gap_s <= 0:
             raise ConfigError(f"ingest: needs window >= 1, min_epochs >= 2 and max_imu_gap_s > 0, got {self}")
         lo, hi = self.imu_rate_range_hz
-        if not 0 < lo <= self.imu_rate_hz <= hi:
+        if not 0 < lo <= self.imu_rate_hz <= hi or self.max_dvl_rate_hz < self.imu_rate_hz / self.window:
             raise ConfigError(
                 f"ingest: needs 0 < imu_rate_range_hz[0] <= imu_rate_hz <= imu_rate_range_hz[1], got {self}"
             )
@@ -133,8 +134,9 @@ def read_mission(
     if findings:
         raise findings[0].error()
     imu = imu_at_rate(paths["IMU"], imu, cfg.imu_rate_hz, cfg.imu_rate_range_hz, notes)
-    _check_rates(paths, imu[:, 0], dvl[:, 0], cfg)
-    return _align(imu, dvl, gt, cfg.window, fault)
+    m = dvl_stride(paths, dvl[:, 0], cfg)
+    _check_intervals(paths, imu[:, 0], dvl[:, 0], cfg, m)
+    return _align(imu, dvl, gt, cfg.window, fault, m)
 
 
 def common_span(
@@ -313,28 +315,34 @@ def _check_spans(
             )
 
 
-def _check_rates(paths: dict[str, Path], t_imu: np.ndarray, t_dvl: np.ndarray, cfg: IngestConfig) -> None:
-    """Raise RawLogError when the DVL is not at the model's rate, imu_rate_hz / window, or an interval holds
-    too few or too many IMU samples (a DVL dropout or a doubled epoch); t_imu at imu_rate_hz by now."""
-    # IMU samples in each interval (t_{k-1}, t_k]: a DVL at another rate or a DVL dropout shows here.
-    counts = np.diff(np.searchsorted(t_imu, t_dvl, side="right"))
-    lo, hi = cfg.window * (1 - cfg.window_tolerance), cfg.window * (1 + cfg.window_tolerance)
-    typical = float(np.median(counts))
-    if not lo <= typical <= hi:
-        dvl_hz, model_hz = 1 / float(np.median(np.diff(t_dvl))), cfg.imu_rate_hz / cfg.window
+def dvl_stride(paths: dict[str, Path], t_dvl: np.ndarray, cfg: IngestConfig) -> int:
+    """Return m, the DVL's rate over the model's (imu_rate_hz / window): a whole number from 1 to
+    max_dvl_rate_hz / the model's rate, or raise RawLogError naming the measured rate and the supported ones."""
+    dvl_hz, model_hz = 1 / float(np.median(np.diff(t_dvl))), cfg.imu_rate_hz / cfg.window
+    m = max(1, round(dvl_hz / model_hz))
+    if abs(dvl_hz / (m * model_hz) - 1) > cfg.window_tolerance or m * model_hz > cfg.max_dvl_rate_hz * (1 + 1e-9):
+        rates = ", ".join(f"{j * model_hz:g}" for j in range(1, int(cfg.max_dvl_rate_hz / model_hz + 1e-9) + 1))
         raise RawLogError(
             paths["DVL"],
-            f"DVL at {dvl_hz:.4g} Hz, the model forecasts at {model_hz:.4g} Hz (ingest.imu_rate_hz / ingest.window "
-            f"= {cfg.imu_rate_hz:g} / {cfg.window}, +- {cfg.window_tolerance:.0%}); a study of {dvl_hz:.3g} Hz DVL "
-            f"missions sets ingest.window={round(cfg.imu_rate_hz / dvl_hz)}",
+            f"DVL at {dvl_hz:.4g} Hz; the model forecasts at {model_hz:.4g} Hz (ingest.imu_rate_hz / ingest.window = "
+            f"{cfg.imu_rate_hz:g} / {cfg.window}) and reads DVLs at {rates} Hz (+- {cfg.window_tolerance:.0%}); "
+            f"a study of {dvl_hz:.3g} Hz DVL missions sets ingest.window={round(cfg.imu_rate_hz / dvl_hz)}",
         )
+    return m
+
+
+def _check_intervals(paths: dict[str, Path], t_imu: np.ndarray, t_dvl: np.ndarray, cfg: IngestConfig, m: int) -> None:
+    """Raise RawLogError when a model interval (t_{k-m}, t_k] holds too few or too many IMU samples (a DVL
+    dropout or a doubled epoch); t_imu at imu_rate_hz by now."""
+    counts = np.searchsorted(t_imu, t_dvl[m:], side="right") - np.searchsorted(t_imu, t_dvl[:-m], side="right")
+    lo, hi = cfg.window * (1 - cfg.window_tolerance), cfg.window * (1 + cfg.window_tolerance)
     off = (counts < lo) | (counts > hi)
     if off.any():
-        k = int(np.argmax(off)) + 1
+        k = int(np.argmax(off)) + m
         raise RawLogError(
             paths["DVL"],
-            f"interval ({t_dvl[k - 1]:.6g}, {t_dvl[k]:.6g}] s of "
-            f"{t_dvl[k] - t_dvl[k - 1]:.6g} s holds {counts[k - 1]} IMU samples, "
+            f"interval ({t_dvl[k - m]:.6g}, {t_dvl[k]:.6g}] s of "
+            f"{t_dvl[k] - t_dvl[k - m]:.6g} s holds {counts[k - m]} IMU samples, "
             f"expected window={cfg.window} +- {cfg.window_tolerance:.0%} "
             "(a DVL dropout or a doubled epoch?)",
             k + 2,
@@ -344,27 +352,29 @@ def _check_rates(paths: dict[str, Path], t_imu: np.ndarray, t_dvl: np.ndarray, c
 # ---------------------------------------------------------------- alignment
 
 
-def _align(imu: np.ndarray, dvl: np.ndarray, gt: np.ndarray, window: int, fault: np.ndarray) -> pd.DataFrame:
-    """Return the canonical table: DVL epochs k >= 1 (an invalid one's vector NaN), GT at t_k, IMU resampled
-    over (t_{k-1}, t_k]."""
+def _align(
+    imu: np.ndarray, dvl: np.ndarray, gt: np.ndarray, window: int, fault: np.ndarray, m: int = 1
+) -> pd.DataFrame:
+    """Return the canonical table: DVL epochs k >= m (an invalid one's vector NaN), GT at t_k, IMU resampled
+    over the model's interval (t_{k-m}, t_k], m the DVL's rate over the model's (epochs k < m have none)."""
     t = dvl[:, 0]
-    n = len(t) - 1  # epoch 0 has no interval before it
+    n = len(t) - m
     frac = np.arange(1, window + 1) / window
-    tau = t[:-1, None] + frac[None, :] * np.diff(t)[:, None]  # (n, window)
-    tau[:, -1] = t[1:]  # exactly t_k, not t_k +- 1 ulp
+    tau = t[:-m, None] + frac[None, :] * (t[m:] - t[:-m])[:, None]  # (n, window)
+    tau[:, -1] = t[m:]  # exactly t_k, not t_k +- 1 ulp
     windows = np.stack([np.interp(tau.ravel(), imu[:, 0], imu[:, c]) for c in range(1, 7)])  # (6, n*window)
     windows = windows.reshape(6, n, window).transpose(1, 0, 2).reshape(n, 6 * window)  # channel-major
 
-    gt_at = np.column_stack([np.interp(t[1:], gt[:, 0], gt[:, c]) for c in range(1, 9)])
+    gt_at = np.column_stack([np.interp(t[m:], gt[:, 0], gt[:, c]) for c in range(1, 9)])
     # Yaw jumps by 2 pi at the wrap; interpolate the unwrapped angle and wrap back to the file's range.
-    yaw = np.interp(t[1:], gt[:, 0], np.unwrap(gt[:, 9]))
+    yaw = np.interp(t[m:], gt[:, 0], np.unwrap(gt[:, 9]))
     yaw = np.mod(yaw, 2 * np.pi) if gt[:, 9].min() >= 0 else np.mod(yaw + np.pi, 2 * np.pi) - np.pi
 
-    valid = fault[1:] == ""
-    v = np.where(valid[:, None], dvl[1:, 1:4], np.nan)
-    values = np.column_stack([t[1:], v, gt_at, yaw, windows])
+    valid = fault[m:] == ""
+    v = np.where(valid[:, None], dvl[m:, 1:4], np.nan)
+    values = np.column_stack([t[m:], v, gt_at, yaw, windows])
     table = pd.DataFrame(values, columns=["t_s", "dvl_x", "dvl_y", "dvl_z", *GT_TABLE_COLUMNS, *window_columns(window)])
-    table.insert(0, "epoch", np.arange(1, n + 1, dtype=np.int64))
+    table.insert(0, "epoch", np.arange(m, n + m, dtype=np.int64))
     table.insert(5, "dvl_valid", valid)
-    table.insert(6, "dvl_fault", fault[1:].astype(str))
+    table.insert(6, "dvl_fault", fault[m:].astype(str))
     return table
