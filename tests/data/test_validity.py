@@ -291,7 +291,7 @@ def test_benign_imu_variants_are_accepted_as_before(mission, change):
 def test_masked_epochs_are_never_a_target_a_past_vector_or_scored(mission, tmp_path):
     edit(mission / DVL, range(100, 120), XYZ, "-32.768")  # 20 s of bottom lock lost
     counts = ingest(mission.parent, tmp_path / "ingested", IngestConfig())
-    assert counts == {f"Trajectory{K}": {"nan": 0, "sentinel": 20, "zero": 0, "stale": 0, "jump": 0}}
+    assert counts == {f"Trajectory{K}": {"nan": 0, "sentinel": 20, "zero": 0, "stale": 0, "jump": 0, "bias": 0}}
     dataset, outage = DatasetConfig(), OutageConfig()
     summary = make_dataset(tmp_path / "ingested", tmp_path / "dataset", dataset, outage, seed=42, window=100)
     samples = load(tmp_path / "dataset" / "samples.npz")

@@ -6,7 +6,8 @@ a zero vector while the vehicle moves, its last vector again and again (a stale 
 never repeats to the last digit for long), or a value no vehicle reaches within one epoch. Those epochs are
 real outages: the ingested table marks them (`dvl_valid`, `dvl_fault`; the vector is NaN) and the dataset
 stage never makes one a target, a measured past vector or a scored epoch, and drops every window that
-would need one. `ingest.invalid_dvl=refuse` refuses such a mission instead.
+would need one. `ingest.invalid_dvl=refuse` refuses such a mission instead. A vector offset by a step bias
+the IMU did not see is found by innovation.py ('bias', after the checks here).
 
 A faulty IMU channel (frozen, stuck at its saturation value, rates or specific force that disagree with
 the ground truth and gravity) corrupts every window it touches, so it always refuses the mission, naming
@@ -27,7 +28,7 @@ import pandas as pd
 from stbeamsnet.data.rawfiles import IMU_COLUMNS
 from stbeamsnet.errors import InputError, RawLogError
 
-DVL_FAULTS = ("nan", "sentinel", "zero", "stale", "jump")  # the order of the checks; an epoch gets the first that fails
+DVL_FAULTS = ("nan", "sentinel", "zero", "stale", "jump", "bias")  # the checks' order; an epoch gets the first failed
 IMU_CHECKS = ("frozen", "saturated", "acc_norm", "gyro_gt")
 GT_ANGLES = {"roll": 7, "pitch": 8, "yaw": 9}  # GT column of the attitude angle each gyro axis turns
 
@@ -154,6 +155,11 @@ def _dvl_problem(dvl: np.ndarray, fault: np.ndarray, first: int, last: int, gt_s
         return (
             f"a zero vector while the GT speed is {gt_speed[first : last + 1].min():.3g} m/s or more "
             f"(dvl_zero_mps={cfg.dvl_zero_mps}, moving_speed_mps={cfg.moving_speed_mps})"
+        )
+    if kind == "bias":
+        return (
+            f"a velocity change the IMU did not see (innovation beyond the chi-square limit at bias_alpha="
+            f"{cfg.bias_alpha:g}, confirmed over bias_confirm={cfg.bias_confirm} epochs): a DVL step bias or drift"
         )
     if kind == "stale":
         return (
