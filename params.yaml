@@ -48,6 +48,24 @@ ingest:
   moving_speed_mps: 0.3
   dvl_max_jump_mps: 1.5
   max_stale_s: 3.0
+  bias_alpha: 1.0e-06
+  bias_r_mps:
+  - 0.03
+  - 0.04
+  - 0.03
+  bias_q_mps:
+  - 0.02
+  - 0.03
+  - 0.02
+  bias_turn_mps_per_rad:
+  - 0.2
+  - 0.6
+  - 0.6
+  bias_accel_mps2: 0.02
+  bias_confirm: 3
+  bias_tau_s: 30.0
+  bias_axes: []
+  bias_lag_s: null
   max_frozen_s: 2.0
   max_saturated_s: 0.2
   acc_norm_interval_range_mps2:

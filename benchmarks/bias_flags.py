@@ -12,27 +12,17 @@ flags before epoch 150). Each run chooses the IMU axes and the DVL lag from its 
 import argparse
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 from scipy.special import chdtri
 
+from stbeamsnet.data.ingest import IngestConfig
 from stbeamsnet.data.innovation import bias_test
 from stbeamsnet.data.levelling import label
 from stbeamsnet.data.rawfiles import DVL_COLUMNS, IMU_COLUMNS, list_missions, mission_files, read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
-BIAS = SimpleNamespace(  # the ingest.bias_* keys
-    bias_alpha=1e-6,
-    bias_r_mps=(0.03, 0.04, 0.03),
-    bias_q_mps=(0.02, 0.03, 0.02),
-    bias_turn_mps_per_rad=(0.2, 0.6, 0.6),
-    bias_accel_mps2=0.02,
-    bias_confirm=3,
-    bias_tau_s=30.0,
-    bias_axes=(),
-    bias_lag_s=None,
-)
+BIAS = IngestConfig()  # the ingest.bias_* keys, as conf/config.yaml sets them (a test keeps the two equal)
 ONSET, OUTAGE = 150, (100, 130)  # the first biased epoch; the masked outage's epochs [first, last + 1)
 STEPS_MPS = (0.1, 0.2, 0.3, 0.5, 1.0)
 DRIFTS_MPS = (0.01, 0.02, 0.05, 0.1)  # per epoch

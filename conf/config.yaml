@@ -55,6 +55,16 @@ ingest:                   # every threshold passes the nine real Snapir logs
   moving_speed_mps: 0.3
   dvl_max_jump_mps: 1.5   # change per epoch from the last valid epoch that no vehicle makes (real: 0.79)
   max_stale_s: 3.0        # a DVL vector repeated exactly for this long is a stale output (real: never repeated)
+  # A DVL step bias (data/innovation.py): a valid vector the IMU-propagated velocity disagrees with, masked as "bias"
+  bias_alpha: 1.0e-6      # false alarms per epoch of the chi-square test (3 dof: limit 30.7; real: 21.6 at most); 0: no test
+  bias_r_mps: [0.03, 0.04, 0.03]          # the DVL vector's noise std per axis (R)
+  bias_q_mps: [0.02, 0.03, 0.02]          # the IMU propagation's error std per DVL interval, per axis (q)
+  bias_turn_mps_per_rad: [0.2, 0.6, 0.6]  # more of it per radian turned in the interval (real logs err most in turns)
+  bias_accel_mps2: 0.02   # an acceleration error that persists through an outage: m intervals add m^2 (accel dt)^2
+  bias_confirm: 3         # vectors, the failed one included, that must follow one offset before it is a bias (>= 2)
+  bias_tau_s: 30.0        # the levelling filter's time constant, as dataset.levelling.tau_s
+  bias_axes: []           # the IMU axes' signs against the DVL's; []: per mission, the pattern that predicts best (Snapir: [1, -1, 1])
+  bias_lag_s: null        # the DVL's lead over the IMU clock [s]; null: per mission, the best of 0, 0.1 .. 1 (Snapir: 0.3 .. 0.7; simulated: 0)
   # Faulty IMU channels refuse the mission, naming the file, the channel and the lines
   max_frozen_s: 2.0       # a channel exactly constant for longer is frozen (real: 0.29 s)
   max_saturated_s: 0.2    # a channel at exactly its extreme value for longer in all is saturated (real: 0.03 s)

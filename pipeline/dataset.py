@@ -26,6 +26,9 @@ def main(cfg) -> None:
         f"dataset: {summary['n_samples']} samples, {summary['n_outage']} outage epochs, "
         f"{len(summary['missions'])} missions"
     )
+    fast = [f"{m['mission']} {m['dvl_phases']}" for m in summary["missions"] if "dvl_phases" in m]
+    if fast:
+        print(f"dataset: DVLs at m times the model's rate, forecast at their own as m phases: {', '.join(fast)}")
     ranked = sorted(summary["levelling_axes_error"].values())
     how = (
         f"the choice of every mission's others; squared error of the DVL change over all {ranked[0]:.1f}, "

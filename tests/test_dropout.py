@@ -45,6 +45,7 @@ def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp
         "exp",
         "run",
         *("-S", "profile=tiny", "-S", f"data.raw_dir={raw}", "-S", "train.threads=1", "-S", "train.seeds=[42]"),
+        *("-S", "split.test_missions=[Trajectory2]", "-S", "tune.fold=Trajectory2"),  # the dropout's fold alone
     )
     for stage in ("simulate", "ingest", "train", "evaluate", "tune"):
         assert f"Running stage '{stage}'" in log
@@ -67,10 +68,10 @@ def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp
     # The test mission's scored epochs: none blank, none whose past is blank; the metrics are those of them.
     scored = pd.read_csv(project / "reports/predictions/Trajectory2.csv")
     assert not (set(scored["t_s"].round(6)) & (t_blank | {t_after}))
-    clean = pd.read_csv(project / "reports/predictions/Trajectory1.csv")
-    assert len(scored) == len(clean) - DROPPED  # the same 399-epoch length, less the dropped outage epochs
+    # The outage epochs of a clean mission of the same 399-epoch length (Trajectory1), less the dropped ones.
+    assert len(scored) == summary["missions"][0]["outage_epochs"] - DROPPED
     metrics = json.loads((project / "reports/metrics.json").read_text())
-    assert sorted(metrics["folds"]) == ["Trajectory1", "Trajectory2"]
+    assert sorted(metrics["folds"]) == ["Trajectory2"]
     # The clean real DVL is the target: MA's error on it is that of the real README's range and noise.
     assert 0.03 < metrics["overall"]["ma"]["rmse"] < 0.3
     # The predictions file is the paper's protocol, to its CSV's 1e-6 m/s (the ensemble's mean is rounded twice).

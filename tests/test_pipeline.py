@@ -249,7 +249,9 @@ ENTRY = "train"
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
 def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tmp_path, sig):
-    project = make_project(tmp_path, ["profile=tiny"])
+    # The one fold and seed the test watches (and the paper setup's run): a run depends on its own fold and seed
+    # alone, so it ends as the whole tiny project's does.
+    project = make_project(tmp_path, ["profile=tiny", "split.test_missions=[Trajectory1]", "train.seeds=[42]"])
     dvc(project, "repro", "split")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     output = tmp_path / "interrupted.log"

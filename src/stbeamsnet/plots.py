@@ -101,10 +101,12 @@ def trace_figure(
     `truth` (t_s, speed at every epoch of the mission) draws the clean speed between outages too;
     without it the truth is drawn at the outage epochs only. The outage epochs are marked by ticks.
     """
+    table = table.sort_values("t_s", kind="stable")  # a faster DVL's phases come one after the other
     t = table["t_s"].to_numpy()
     s_true = speed(table, "true")
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 4.8), sharex=True, height_ratios=(2, 1))
     if truth is not None:
+        truth = truth.sort_values("t_s", kind="stable")
         top.plot(truth["t_s"], truth["speed"], "k-", lw=1.0, label="truth (every epoch)")
     else:
         top.plot(t, s_true, "k-", lw=1.0, label="truth (outage epochs)")
@@ -120,7 +122,7 @@ def trace_figure(
     bottom.set_ylabel("error [m/s]")
     bottom.set_xlabel("time [s] (ticks: outage epochs, where the DVL vector is removed)")
     top.set_title(f"Forecasts during the outages of test mission {title}", fontsize=10)
-    top.legend(ncol=len(methods) + 1, fontsize=8, loc="best")
+    top.legend(ncol=min(4, len(methods) + 1), fontsize=7, loc="best", framealpha=0.8)  # within the axes
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -22,6 +22,9 @@ from stbeamsnet.data.ingest import (
 from stbeamsnet.data.rawfiles import DVL_COLUMNS, GT_COLUMNS, IMU_COLUMNS, list_missions
 from stbeamsnet.errors import ConfigError, RawLogError
 
+# The synthetic missions' DVL vectors do not follow their IMU (a linear ramp each), so no step-bias test on them;
+# the real logs are read with every test.
+INGEST = IngestConfig(bias_alpha=0.0)
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "snapir-akit"
 
 DVL_DT_S = 1.0025  # like the real export: DVL epochs do not fall on the 100 Hz IMU grid
@@ -123,7 +126,7 @@ def test_window_columns_are_channel_major_and_zero_padded():
 @pytest.mark.parametrize("drop_imu, jitter_s", [((), 0.0), ((150, 151, 700), 0.002)])
 def test_read_mission_resamples_imu_by_timestamp(tmp_path, drop_imu, jitter_s):
     folder = write_mission(tmp_path, n_dvl=20, drop_imu=drop_imu, jitter_s=jitter_s)
-    table = read_mission(folder, IngestConfig())
+    table = read_mission(folder, INGEST)
 
     t_dvl = np.arange(20) * DVL_DT_S
     assert len(table) == 19 and list(table["epoch"]) == list(range(1, 20))
@@ -142,7 +145,7 @@ def test_read_mission_resamples_imu_by_timestamp(tmp_path, drop_imu, jitter_s):
 
 
 def test_read_mission_interpolates_gt_and_unwraps_yaw(tmp_path):
-    table = read_mission(write_mission(tmp_path), IngestConfig())
+    table = read_mission(write_mission(tmp_path), INGEST)
     t = table["t_s"].to_numpy()
     want = gt_truth(t)
     gt_cols = ["gt_lon", "gt_lat", "gt_alt", "gt_vn", "gt_ve", "gt_vd", "gt_roll", "gt_pitch"]
@@ -160,11 +163,11 @@ def test_interval_sample_counts_vary_yet_window_is_fixed(tmp_path):
     t_imu = pd.read_csv(folder / "IMU_trajectory1.csv")["Time [s]"].to_numpy()
     counts = np.diff(np.searchsorted(t_imu, np.arange(20) * DVL_DT_S, side="right"))
     assert {99, 100, 101} <= set(counts.tolist())  # drift adds a sample now and then, a dropped row removes one
-    assert imu_window_array(read_mission(folder, IngestConfig()), 100).shape == (19, 100, 6)
+    assert imu_window_array(read_mission(folder, INGEST), 100).shape == (19, 100, 6)
 
 
 def test_imu_window_array_follows_window_channels(tmp_path):
-    table = read_mission(write_mission(tmp_path), IngestConfig(window=50, window_tolerance=2.0))
+    table = read_mission(write_mission(tmp_path), IngestConfig(window=50, window_tolerance=2.0, bias_alpha=0.0))
     arr = imu_window_array(table, 50)
     assert arr.shape == (19, 50, 6)
     for c, ch in enumerate(WINDOW_CHANNELS):
@@ -197,10 +200,10 @@ def test_ingest_writes_tables_and_leaves_raw_untouched(tmp_path):
     out.mkdir()
     (out / "stale.parquet").write_text("old")
 
-    assert list(ingest(raw, out, IngestConfig())) == ["Trajectory1", "Trajectory2"]
+    assert list(ingest(raw, out, INGEST)) == ["Trajectory1", "Trajectory2"]
     assert sorted(p.name for p in out.iterdir()) == ["Trajectory1.parquet", "Trajectory2.parquet"]
     pd.testing.assert_frame_equal(
-        pd.read_parquet(out / "Trajectory2.parquet"), read_mission(raw / "Trajectory2", IngestConfig())
+        pd.read_parquet(out / "Trajectory2.parquet"), read_mission(raw / "Trajectory2", INGEST)
     )
     assert file_state(raw) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "raw"]  # no temporary folder left
@@ -217,20 +220,20 @@ def test_ingest_failure_leaves_old_output_intact(tmp_path):
     (out / "Trajectory1.parquet").write_text("previous run")
 
     with pytest.raises(RawLogError, match="non-numeric value 'oops'"):
-        ingest(raw, out, IngestConfig())
+        ingest(raw, out, INGEST)
     assert [p.name for p in out.iterdir()] == ["Trajectory1.parquet"]
     assert (out / "Trajectory1.parquet").read_text() == "previous run"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "raw"]
 
     with pytest.raises(RawLogError):
-        ingest(raw, tmp_path / "fresh", IngestConfig())
+        ingest(raw, tmp_path / "fresh", INGEST)
     assert not (tmp_path / "fresh").exists()
 
 
 def test_ingest_refuses_to_replace_the_raw_folder(tmp_path):
     write_mission(tmp_path, k=1)
     with pytest.raises(RawLogError) as err:
-        ingest(tmp_path, tmp_path, IngestConfig())
+        ingest(tmp_path, tmp_path, INGEST)
     assert str(err.value) == f"{tmp_path}: output folder would replace the raw folder {tmp_path}"
     assert (tmp_path / "Trajectory1" / "IMU_trajectory1.csv").exists()
 
@@ -471,25 +474,25 @@ def test_bad_input_gets_one_line_message(tmp_path, mutate, name, problem):
     folder = write_mission(tmp_path)
     mutate(folder)
     with pytest.raises(RawLogError) as err:
-        read_mission(folder, IngestConfig())
+        read_mission(folder, INGEST)
     message = str(err.value)
     assert "\n" not in message
     assert message == f"{folder / name}: {problem}"
     # The same error stops the whole stage, before anything is written.
     with pytest.raises(RawLogError):
-        ingest(tmp_path, tmp_path.parent / f"{tmp_path.name}-out", IngestConfig())
+        ingest(tmp_path, tmp_path.parent / f"{tmp_path.name}-out", INGEST)
     assert not (tmp_path.parent / f"{tmp_path.name}-out").exists()
 
 
 def test_bad_input_that_needs_its_own_mission(tmp_path):
     few = write_mission(tmp_path / "a", n_dvl=5)
     with pytest.raises(RawLogError) as err:
-        read_mission(few, IngestConfig())
+        read_mission(few, INGEST)
     assert str(err.value) == f"{few / DVL1}: 5 DVL epochs, a mission needs at least min_epochs=10"
 
     slow = write_mission(tmp_path / "b", imu_dt_s=0.04)
     with pytest.raises(RawLogError) as err:
-        read_mission(slow, IngestConfig())
+        read_mission(slow, INGEST)
     assert str(err.value) == (
         f"{slow / IMU1}: IMU at 24.99 Hz (median interval 0.04002 s) is outside the rates this model is fed from, "
         "ingest.imu_rate_range_hz = [40, 1000] Hz"
@@ -499,7 +502,7 @@ def test_bad_input_that_needs_its_own_mission(tmp_path):
     with open(binary / DVL1, "ab") as f:
         f.write(b"20.0,1.0,\xff\xfe,0.1\n")
     with pytest.raises(RawLogError) as err:
-        read_mission(binary, IngestConfig())
+        read_mission(binary, INGEST)
     assert str(err.value).startswith(f"{binary / DVL1}: not UTF-8 text")
 
 
@@ -520,11 +523,11 @@ def test_bad_folders(tmp_path):
     assert str(err.value) == f"{tmp_path}: Trajectory01 and Trajectory1 are both mission 1"
 
     with pytest.raises(RawLogError) as err:
-        read_mission(tmp_path / "Trajectory7", IngestConfig())
+        read_mission(tmp_path / "Trajectory7", INGEST)
     assert str(err.value) == f"{tmp_path / 'Trajectory7'}: mission folder does not exist"
 
     with pytest.raises(RawLogError) as err:
-        read_mission(tmp_path / "trajectory1", IngestConfig())
+        read_mission(tmp_path / "trajectory1", INGEST)
     assert str(err.value) == (
         f"{tmp_path / 'trajectory1'}: mission folder name is not Trajectory{{k}} (k = 1, 2, ...; layout snapir)"
     )
@@ -534,8 +537,8 @@ def test_crlf_and_byte_order_mark_are_read(tmp_path):
     folder = write_mission(tmp_path)
     for p in folder.iterdir():
         p.write_bytes(b"\xef\xbb\xbf" + p.read_bytes().replace(b"\n", b"\r\n"))
-    want = read_mission(write_mission(tmp_path / "plain"), IngestConfig())
-    pd.testing.assert_frame_equal(read_mission(folder, IngestConfig()), want)
+    want = read_mission(write_mission(tmp_path / "plain"), INGEST)
+    pd.testing.assert_frame_equal(read_mission(folder, INGEST), want)
 
 
 def test_columns_beyond_the_layout_are_not_read_and_are_named(tmp_path):
@@ -545,21 +548,21 @@ def test_columns_beyond_the_layout_are_not_read_and_are_named(tmp_path):
     rows = lines(p)
     write_lines(p, [rows[0].replace("Time [s],", "status,Time [s],")] + ["ok," + r for r in rows[1:]])
     set_cell(p, 7, 0, "")  # an empty cell of an unread column is no error
-    want = read_mission(write_mission(tmp_path / "plain"), IngestConfig())
-    pd.testing.assert_frame_equal(read_mission(folder, IngestConfig()), want)
+    want = read_mission(write_mission(tmp_path / "plain"), INGEST)
+    pd.testing.assert_frame_equal(read_mission(folder, INGEST), want)
     assert ignored(tmp_path) == "Trajectory1 IMU: status; Trajectory1 DVL: Temp [C]"
     assert ignored(tmp_path / "plain") == ""
     set_cell(folder / DVL1, 4, 2, "abc")  # a bad cell of a read column is still named, in its column
     with pytest.raises(RawLogError, match="line 4: non-numeric value 'abc' in column 'DVL Y"):
-        read_mission(folder, IngestConfig())
+        read_mission(folder, INGEST)
 
 
 def test_streams_that_end_a_sample_apart_are_trimmed_to_their_common_span_with_a_note(tmp_path):
     folder = write_mission(tmp_path)
     mutate_delete_lines(folder, IMU1, len(lines(folder / IMU1)), len(lines(folder / IMU1)))  # 10 ms short
     notes = []
-    table = read_mission(folder, IngestConfig(), notes)
-    whole = read_mission(write_mission(tmp_path / "plain"), IngestConfig())
+    table = read_mission(folder, INGEST, notes)
+    whole = read_mission(write_mission(tmp_path / "plain"), INGEST)
     pd.testing.assert_frame_equal(table, whole.iloc[:-1])  # the last DVL epoch left out, nothing else changed
     assert notes == [
         f"{folder / DVL1}: line 21: DVL epoch at 19.0475 s left out, beyond the IMU or GT span by less than one "
@@ -567,18 +570,18 @@ def test_streams_that_end_a_sample_apart_are_trimmed_to_their_common_span_with_a
     ]
     mutate_delete_lines(folder, IMU1, len(lines(folder / IMU1)) - 1, len(lines(folder / IMU1)))  # 30 ms: refused
     with pytest.raises(RawLogError, match=r"line 21: DVL time 19.0475 s is outside the IMU span"):
-        read_mission(folder, IngestConfig())
+        read_mission(folder, INGEST)
 
 
 def test_blank_lines_at_a_files_end_are_not_rows(tmp_path):
     folder = write_mission(tmp_path)
     (folder / IMU1).write_text((folder / IMU1).read_text() + "\n\n  \n")
     (folder / DVL1).write_bytes((folder / DVL1).read_bytes().replace(b"\n", b"\r\n") + b"\r\n")
-    want = read_mission(write_mission(tmp_path / "plain"), IngestConfig())
-    pd.testing.assert_frame_equal(read_mission(folder, IngestConfig()), want)
+    want = read_mission(write_mission(tmp_path / "plain"), INGEST)
+    pd.testing.assert_frame_equal(read_mission(folder, INGEST), want)
     mutate_insert_line(folder, DVL1, 6, "")  # one before data is still refused
     with pytest.raises(RawLogError, match="line 6: empty line"):
-        read_mission(folder, IngestConfig())
+        read_mission(folder, INGEST)
 
 
 # ---------------------------------------------------------------- the real logs

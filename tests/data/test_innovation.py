@@ -1,31 +1,24 @@
 """The DVL step-bias test: a step injected into a real log is flagged, the real logs as they are are not, and on a
 synthetic turn with a known answer the statistic is the one the filter's variances give."""
 
+import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.special import chdtri
 
+from stbeamsnet.data.ingest import IngestConfig, ingest
 from stbeamsnet.data.innovation import bias_faults, bias_test, check_bias
 from stbeamsnet.data.rawfiles import DVL_COLUMNS, IMU_COLUMNS, read_csv
-from stbeamsnet.data.validity import check_dvl, fault_counts
+from stbeamsnet.data.validity import check_dvl, fault_counts, invalid_summary
 from stbeamsnet.errors import ConfigError, RawLogError
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "snapir-akit"
 needs_real = pytest.mark.skipif(not REAL.is_dir(), reason=f"real Snapir logs not found at {REAL}")
-BIAS = SimpleNamespace(  # the ingest.bias_* keys, as conf/config.yaml sets them
-    bias_alpha=1e-6,
-    bias_r_mps=(0.03, 0.04, 0.03),
-    bias_q_mps=(0.02, 0.03, 0.02),
-    bias_turn_mps_per_rad=(0.2, 0.6, 0.6),
-    bias_accel_mps2=0.02,
-    bias_confirm=3,
-    bias_tau_s=30.0,
-    bias_axes=(),
-    bias_lag_s=None,
-)
+BIAS = IngestConfig()  # the ingest.bias_* keys, as conf/config.yaml sets them (a test keeps the two equal)
 
 
 def real(k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -109,7 +102,7 @@ def test_refusal_names_the_bias_and_bad_settings_raise_one_line_errors(tmp_path)
     fault = np.full(20, "", dtype="<U8")
     fault[12:] = "bias"
     dvl = np.column_stack([np.arange(20.0), np.ones((20, 3))])
-    cfg = SimpleNamespace(**vars(BIAS), invalid_dvl="refuse", min_epochs=10)
+    cfg = SimpleNamespace(**{**vars(BIAS), "invalid_dvl": "refuse", "min_epochs": 10})
     with pytest.raises(
         RawLogError,
         match=r"lines 14-21: 8 DVL epochs with a velocity change the IMU did not see.*"
@@ -117,11 +110,31 @@ def test_refusal_names_the_bias_and_bad_settings_raise_one_line_errors(tmp_path)
     ):
         check_dvl(tmp_path / "DVL.csv", dvl, fault, np.ones(20), cfg)
     check_bias(BIAS)
+    off = SimpleNamespace(**{**vars(BIAS), "bias_alpha": 0.0})  # the test switched off
+    imu, dvl = real(3)
+    shifted = dvl[:, 1:4] + np.where(np.arange(len(dvl))[:, None] >= 150, [0.5, 0.0, 0.0], 0.0)
+    assert (bias_faults(imu[:, 0], imu[:, 1:7], dvl[:, 0], shifted, np.full(len(dvl), ""), off) == "").all()
     for key, value, message in [
-        ("bias_alpha", 0.0, "ingest: needs 0 < bias_alpha < 1"),
+        ("bias_alpha", 1.0, r"ingest: needs 0 <= bias_alpha < 1 \(0: no test\)"),
         ("bias_r_mps", (0.03, 0.0, 0.03), r"ingest.bias_r_mps must be three values"),
         ("bias_axes", (1, 2, 1), r"ingest.bias_axes must be \[\] or three signs"),
     ]:
         with pytest.raises(ConfigError, match=message) as error:
             check_bias(SimpleNamespace(**{**vars(BIAS), key: value}))
         assert "\n" not in str(error.value)
+
+
+def test_ingest_masks_a_step_bias_on_a_real_mission_and_counts_it(tmp_path):
+    mission = tmp_path / "raw" / "Trajectory3"
+    shutil.copytree(REAL / "Trajectory3", mission)
+    dvl = mission / "DVL_trajectory3.csv"
+    df = pd.read_csv(dvl)
+    df.loc[150:, "DVL X [m/s]"] += 0.5  # epoch 150 on: line 152
+    df.to_csv(dvl, index=False, float_format="%.17g")
+    counts = ingest(mission.parent, tmp_path / "ingested", IngestConfig())
+    table = pd.read_parquet(tmp_path / "ingested" / "Trajectory3.parquet")
+    flagged = table.loc[table["dvl_fault"] == "bias", "epoch"].to_numpy()
+    assert counts["Trajectory3"]["bias"] == len(flagged) >= 0.9 * 250 and flagged.min() == 150
+    assert not table.loc[table["epoch"] < 150, "dvl_fault"].astype(bool).any()
+    assert table.loc[table["dvl_fault"] == "bias", "dvl_x"].isna().all()  # masked: an outage downstream
+    assert "Trajectory3 " in invalid_summary(counts) and f"bias {len(flagged)}" in invalid_summary(counts)

@@ -12,37 +12,22 @@ import pytest
 from stbeamsnet.config import compose, to_dataclass
 from stbeamsnet.data.beams import beam_velocities
 from stbeamsnet.data.ingest import IngestConfig, ignored, ingest, read_mission
-from stbeamsnet.data.layout import G_MPS2, DvlLayout, GtLayout, ImuLayout, Layout
+from stbeamsnet.data.layout import G_MPS2, DvlLayout, ImuLayout, Layout
 from stbeamsnet.data.rawfiles import SNAPIR
 from stbeamsnet.errors import ConfigError, RawLogError
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "snapir-akit"
 SPAN_S = 60.0  # the first minute of a real mission: every check runs, in a fraction of a second
 
-MYAUV = Layout(
-    name="myauv",
-    mission="dive_{k}",
-    time_unit="ms",
-    imu=ImuLayout(
-        file="imu_{k}.csv",
-        time="stamp",
-        acc=("fx", "fy", "fz"),
-        acc_unit="g",
-        gyro=("wx", "wy", "wz"),
-        gyro_unit="deg/s",
-    ),
-    dvl=DvlLayout(file="dvl_{k}.csv", time="stamp", velocity=("u", "v", "w"), unit="mm/s"),
-    gt=GtLayout(
-        file="ins_{k}.csv",
-        time="stamp",
-        position=("lon", "lat", "alt"),
-        position_unit="deg",
-        velocity=("vn", "ve", "vd"),
-        velocity_unit="cm/s",
-        attitude=("roll", "pitch", "yaw"),
-        attitude_unit="deg",
-    ),
-)
+CONF_LAYOUTS = sorted(p.stem for p in (Path(__file__).resolve().parents[2] / "conf" / "layout").glob("*.yaml"))
+
+
+def conf_layout(name: str) -> Layout:
+    """Return conf/layout/<name>.yaml as the ingest stage reads it."""
+    return to_dataclass(Layout, compose([f"layout={name}"])["layout"], "layout")
+
+
+MYAUV = conf_layout("myauv")  # the README's worked example: renamed columns, ms, g, deg/s, mm/s, cm/s, deg
 
 
 def first_minute(root: Path, k: int = 1) -> Path:
@@ -71,8 +56,16 @@ def plain(tmp_path_factory):
     return folder, read_mission(folder, IngestConfig())
 
 
+@pytest.mark.parametrize("name", CONF_LAYOUTS)
+def test_every_layout_of_conf_is_one_ingest_can_read(name):
+    layout = conf_layout(name)
+    assert layout.name == name and layout.format in ("csv", "rosbag")
+    assert len(layout.columns("IMU")) == 7 and len(layout.columns("GT")) == 10
+
+
 def test_the_snapir_layout_of_conf_is_the_default_and_reads_the_real_logs_as_before(plain):
     assert to_dataclass(Layout, compose()["layout"], "layout") == SNAPIR
+    assert MYAUV.imu.acc_unit == "g" and MYAUV.time_unit == "ms" and MYAUV.dvl.unit == "mm/s"
     folder, table = plain
     assert len(table) == 59 and table["dvl_valid"].all()  # epochs 1 .. 59: t <= 59.15 s
     raw = frames(folder)["DVL"]

@@ -10,7 +10,9 @@ import pandas as pd
 import pytest
 
 from bags import mission_arrays, mission_streams, write_bag, write_topics
+from stbeamsnet.config import compose, to_dataclass
 from stbeamsnet.data.ingest import IngestConfig, ingest
+from stbeamsnet.data.layout import Layout
 from stbeamsnet.data.rawfiles import DVL_COLUMNS, GT_COLUMNS, IMU_COLUMNS, SNAPIR
 from stbeamsnet.data.rosbag import BagTopics, read_bag
 from stbeamsnet.errors import ConfigError, RawLogError
@@ -183,7 +185,8 @@ def test_a_bag_layout_ingests_to_the_csv_paths_table(tmp_path, minute, version, 
     bags = tmp_path / "bags"
     bags.mkdir()
     write_bag(minute, bag_path(bags, version, "Trajectory1"), version=version, storage=storage)
-    layout = dataclasses.replace(SNAPIR, format="rosbag")
+    layout = to_dataclass(Layout, compose(["layout=snapir_ros"])["layout"], "layout")  # the Snapir's topics
+    assert layout == dataclasses.replace(SNAPIR, name="snapir_ros", format="rosbag")
     out_csv, out_bag = tmp_path / "ingested-csv", tmp_path / "ingested-bag"
     ingest(csv_raw, out_csv, IngestConfig())
     assert list(ingest(bags, out_bag, IngestConfig(), layout=layout)) == ["Trajectory1"]  # ".bag" not in the name

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from stbeamsnet.data.innovation import bias_faults, check_bias
 from stbeamsnet.data.layout import Layout, dvl_vectors, to_dvl_axes
 from stbeamsnet.data.rawfiles import (
     GT_COLUMNS,
@@ -70,6 +71,16 @@ class IngestConfig:
     moving_speed_mps: float = 0.3
     dvl_max_jump_mps: float = 1.5  # a larger change per epoch from the last valid epoch; real logs: 0.79 at most
     max_stale_s: float = 3.0  # a DVL vector repeated exactly for this long is a stale output; real logs: no repeat
+    # A DVL step bias (innovation.py): a valid vector that the IMU-propagated velocity disagrees with.
+    bias_alpha: float = 1e-6  # false alarms per epoch of the chi-square test (3 dof: 30.7; real logs: 21.6 at most)
+    bias_r_mps: tuple[float, ...] = (0.03, 0.04, 0.03)  # the DVL vector's noise std per axis (R)
+    bias_q_mps: tuple[float, ...] = (0.02, 0.03, 0.02)  # the IMU propagation's error std per DVL interval (q)
+    bias_turn_mps_per_rad: tuple[float, ...] = (0.2, 0.6, 0.6)  # more of it per radian turned in the interval
+    bias_accel_mps2: float = 0.02  # an acceleration error that persists through an outage: m^2 (accel dt)^2
+    bias_confirm: int = 3  # vectors, the failed one included, that must follow one offset before it is a bias
+    bias_tau_s: float = 30.0  # the levelling filter's time constant, as dataset.levelling.tau_s
+    bias_axes: tuple[int, ...] = ()  # the IMU axes' signs against the DVL's; (): per mission, the best predicting
+    bias_lag_s: float | None = None  # the DVL's lead over the IMU clock [s]; None: per mission, the best of 0 .. 1
     # Faulty IMU channels (validity.py): the mission is refused.
     max_frozen_s: float = 2.0  # a channel exactly constant for longer is frozen; real logs: 0.29 s at most
     max_saturated_s: float = 0.2  # a channel at exactly its extreme value for longer in all; real logs: 0.03 s
@@ -88,6 +99,7 @@ class IngestConfig:
             )
         if self.invalid_dvl not in ("mask", "refuse"):
             raise ConfigError(f"ingest.invalid_dvl must be 'mask' or 'refuse', got {self.invalid_dvl!r}")
+        check_bias(self)
 
 
 def window_columns(window: int) -> list[str]:
@@ -128,11 +140,13 @@ def read_mission(
     _check_spans(paths, imu[:, 0], dvl[:, 0], gt[:, 0], cfg)
     gt_speed = np.interp(dvl[:, 0], gt[:, 0], np.linalg.norm(gt[:, 4:7], axis=1))
     fault = dvl_motion_faults(dvl[:, 0], dvl[:, 1:4], fault, gt_speed, cfg)
-    check_dvl(paths["DVL"], dvl, fault, gt_speed, cfg)
-    # The IMU's own faults are judged at its own rate: a frozen channel is exactly constant only there.
+    # The IMU's own faults are judged at its own rate (a frozen channel is exactly constant only there), and
+    # before the DVL's step bias, which the IMU is trusted to find.
     findings = imu_findings(paths["IMU"], imu, dvl[:, 0], gt, cfg, names["IMU"])
     if findings:
         raise findings[0].error()
+    fault = bias_faults(imu[:, 0], imu[:, 1:7], dvl[:, 0], dvl[:, 1:4], fault, cfg)
+    check_dvl(paths["DVL"], dvl, fault, gt_speed, cfg)
     imu = imu_at_rate(paths["IMU"], imu, cfg.imu_rate_hz, cfg.imu_rate_range_hz, notes)
     m = dvl_stride(paths, dvl[:, 0], cfg)
     _check_intervals(paths, imu[:, 0], dvl[:, 0], cfg, m)

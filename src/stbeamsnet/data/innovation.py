@@ -42,10 +42,10 @@ LAGS_S = tuple(i / 10 for i in range(11))  # the DVL leads over the IMU clock tr
 
 def check_bias(cfg) -> None:
     """Raise ConfigError naming the ingest.bias_* key the test cannot use."""
-    if not 0 < cfg.bias_alpha < 1 or cfg.bias_confirm < 2 or not cfg.bias_tau_s > 0 or cfg.bias_accel_mps2 < 0:
+    if not 0 <= cfg.bias_alpha < 1 or cfg.bias_confirm < 2 or not cfg.bias_tau_s > 0 or cfg.bias_accel_mps2 < 0:
         raise ConfigError(
-            "ingest: needs 0 < bias_alpha < 1, bias_confirm >= 2, bias_tau_s > 0 and bias_accel_mps2 >= 0, got "
-            f"{cfg.bias_alpha}, {cfg.bias_confirm}, {cfg.bias_tau_s} and {cfg.bias_accel_mps2}"
+            "ingest: needs 0 <= bias_alpha < 1 (0: no test), bias_confirm >= 2, bias_tau_s > 0 and bias_accel_mps2 "
+            f">= 0, got {cfg.bias_alpha}, {cfg.bias_confirm}, {cfg.bias_tau_s} and {cfg.bias_accel_mps2}"
         )
     for key in ("bias_r_mps", "bias_q_mps", "bias_turn_mps_per_rad"):
         value = getattr(cfg, key)
@@ -57,8 +57,10 @@ def check_bias(cfg) -> None:
 
 def bias_faults(t_imu, imu, t_dvl, v_dvl, fault, cfg) -> np.ndarray:
     """Return `fault` (N,) with 'bias' on the valid DVL epochs of a step bias. imu (T, 6): specific force [m/s^2]
-    and angular rate [rad/s]; v_dvl (N, 3) [m/s]; cfg: the ingest settings (its bias_* keys)."""
+    and angular rate [rad/s]; v_dvl (N, 3) [m/s]; cfg: the ingest settings (its bias_* keys; bias_alpha 0: no test)."""
     fault = np.asarray(fault, dtype="<U8").copy()
+    if cfg.bias_alpha == 0:  # the test switched off
+        return fault
     fault[bias_test(t_imu, imu, t_dvl, v_dvl, fault == "", cfg)[0]] = "bias"
     return fault
 
