@@ -334,7 +334,10 @@ def trial_states(db: Path) -> dict[int, str]:
 def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp_path):
     import optuna
 
-    project = make_project(tmp_path, ["profile=tiny", "tune.n_trials=4"])
+    # The tune stage compares its fold's first configured run: that fold and seed alone are trained first.
+    project = make_project(
+        tmp_path, ["profile=tiny", "tune.n_trials=4", "split.test_missions=[Trajectory1]", "train.seeds=[42]"]
+    )
     dvc(project, "repro", "train")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     proc = subprocess.Popen(
