@@ -126,9 +126,15 @@ def test_calibrate_command_writes_its_report(tmp_path):
     assert len(bad.stderr.strip().splitlines()) == 1
 
 
+@pytest.fixture(scope="module")
+def real_stats():
+    """The nine real logs' statistics, read once for the tests that compare against them."""
+    return folder_stats(REAL, IngestConfig())
+
+
 @needs_real
-def test_real_logs_give_the_readme_facts():
-    stats = folder_stats(REAL, IngestConfig())
+def test_real_logs_give_the_readme_facts(real_stats):
+    stats = real_stats
     assert len(stats) == 9
     # ../shared/data/snapir-akit/README.md: speed means 1.69 .. 2.26, stds 0.14 .. 0.40,
     # DVL Y stds 0.22 .. 0.44, GYRO Z stds 0.02 .. 0.10, MA 0.027 .. 0.127, last value 0.018 .. 0.071.
@@ -145,8 +151,8 @@ def test_real_logs_give_the_readme_facts():
 
 
 @needs_real
-def test_default_simulation_falls_inside_the_real_logs(tmp_path):
+def test_default_simulation_falls_inside_the_real_logs(tmp_path, real_stats):
     cfg = SimConfig()
     folder = write_missions(cfg, seed=42, out_dir=tmp_path / "raw")[0].parent
-    table = compare(folder_stats(REAL, IngestConfig()), folder_stats(folder, IngestConfig()))
+    table = compare(real_stats, folder_stats(folder, IngestConfig()))
     assert table["inside"].all(), table.loc[~table["inside"], ["real_min", "real_max", "sim_median"]].to_string()

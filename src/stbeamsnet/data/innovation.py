@@ -37,6 +37,8 @@ import numpy as np
 from stbeamsnet.data.levelling import PATTERNS, gravity
 from stbeamsnet.errors import ConfigError
 
+SEARCH_S = 0.05  # the IMU sample period the axis patterns are ranked at: a fifth of the filter's cost at 100 Hz
+SEARCH_KEEP = 3  # the best-ranked patterns judged again at the IMU's own rate
 LAGS_S = tuple(i / 10 for i in range(11))  # the DVL leads over the IMU clock tried when bias_lag_s is null [s]
 
 
@@ -88,11 +90,13 @@ def levelled_imu(t_imu, imu, v_held, signs, tau_s: float):
     return f + gravity(f, omega, v_held, dt, tau_s), omega, dt
 
 
-def interval_sums(t_imu, t_dvl, a, omega, dt, lag_s: float):
+def interval_sums(t_imu, t_dvl, a, omega, dt, lag_s: float, sums=None):
     """Return per DVL epoch k the velocity change sum(a dt) (N, 3) and the angle sum(omega dt) (N, 3) over the IMU
-    samples of (t_{k-1} + lag_s, t_k + lag_s], and whether the IMU covers that interval (N,); row 0: 0, False."""
+    samples of (t_{k-1} + lag_s, t_k + lag_s], and whether the IMU covers that interval (N,); row 0: 0, False.
+    `sums`: the two running sums, where a search over lags has them already."""
     edges = np.searchsorted(t_imu, t_dvl + lag_s, side="right")
-    sums = [np.vstack([np.zeros(3), np.cumsum(x * dt[:, None], axis=0)]) for x in (a, omega)]  # row i: to sample i
+    if sums is None:
+        sums = [np.vstack([np.zeros(3), np.cumsum(x * dt[:, None], axis=0)]) for x in (a, omega)]  # row i: to i
     dv, turned = (np.vstack([np.zeros(3), np.diff(c[edges], axis=0)]) for c in sums)
     covered = np.zeros(len(t_dvl), dtype=bool)
     covered[1:] = (t_dvl[:-1] + lag_s >= t_imu[0]) & (t_dvl[1:] + lag_s <= t_imu[-1])
@@ -113,18 +117,34 @@ def propagate(v: np.ndarray, dv: np.ndarray, turned: np.ndarray) -> np.ndarray:
 
 def choose_timing(t_imu, imu, t_dvl, v_dvl, ok, tau_s: float, axes=(), lag_s=None) -> tuple[tuple, float]:
     """Return the IMU axes' signs and the DVL lag [s], those given or of PATTERNS and LAGS_S the pair whose
-    one-interval prediction of each valid DVL vector from the valid one before it errs least (sum of squares)."""
+    one-interval prediction of each valid DVL vector from the valid one before it errs least (sum of squares).
+
+    The levelling filter, a recursion over every IMU sample, is the search's cost: the patterns are ranked on the
+    IMU at SEARCH_S first, and the best SEARCH_KEEP are judged at its own rate (ties to the first in PATTERNS)."""
     pairs = np.flatnonzero(ok[1:] & ok[:-1]) + 1
-    v_held = held_vectors(t_imu, t_dvl, v_dvl, ok, 0.0 if lag_s is None else lag_s)
-    best = (np.inf, tuple(float(s) for s in axes), 0.0 if lag_s is None else lag_s)
-    for signs in [best[1]] if axes else PATTERNS:
-        levelled = levelled_imu(t_imu, imu, v_held, signs, tau_s)
-        for lag in LAGS_S if lag_s is None else (lag_s,):
-            dv, turned, covered = interval_sums(t_imu, t_dvl, *levelled, lag)
+    lags = LAGS_S if lag_s is None else (lag_s,)
+
+    def error(t, x, signs) -> float:
+        """The pattern's least prediction error over the lags, on the IMU samples (t, x)."""
+        levelled = levelled_imu(t, x, held_vectors(t, t_dvl, v_dvl, ok, 0.0 if lag_s is None else lag_s), signs, tau_s)
+        a, omega, dt = levelled
+        sums = [np.vstack([np.zeros(3), np.cumsum(y * dt[:, None], axis=0)]) for y in (a, omega)]
+        best = (np.inf, 0.0)
+        for lag in lags:
+            dv, turned, covered = interval_sums(t, t_dvl, *levelled, lag, sums)
             k = pairs[covered[pairs]]
-            error = float(np.sum((v_dvl[k] - propagate(v_dvl[k - 1], dv[k], turned[k])) ** 2))
-            best = min(best, (error, signs, lag), key=lambda b: b[0])
-    return best[1], best[2]
+            best = min(best, (float(np.sum((v_dvl[k] - propagate(v_dvl[k - 1], dv[k], turned[k])) ** 2)), lag))
+        return best
+
+    patterns = [tuple(float(s) for s in axes)] if axes else list(PATTERNS)
+    if len(patterns) > SEARCH_KEEP:
+        step = max(1, round(SEARCH_S / float(np.median(np.diff(t_imu)))))
+        coarse = [error(t_imu[::step], imu[::step], signs)[0] for signs in patterns]
+        keep = sorted(np.argsort(coarse, kind="stable")[:SEARCH_KEEP])
+        patterns = [patterns[i] for i in keep]
+    fine = [error(t_imu, imu, signs) for signs in patterns]
+    i = min(range(len(patterns)), key=lambda j: fine[j][0])
+    return patterns[i], fine[i][1]
 
 
 def innovation_test(v_dvl, ok, dv, turned, covered, dt_s, cfg) -> tuple[np.ndarray, np.ndarray]:
