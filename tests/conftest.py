@@ -21,21 +21,6 @@ import pytest
 from tiny_project import free_port
 
 INSTALL = "apt-get install -y postgresql (Debian; .ci/run does it)"
-# The test files that take a minute or more, longest first: `make test`'s two workers take whole files in
-# collection order, so these go first and the many short files fill in at the end rather than wait on them.
-LONG_FILES = (
-    "test_pipeline.py",
-    "test_launchers.py",
-    "test_dropout.py",
-    "test_tuning.py",
-    "test_tracking_server.py",
-    "test_calibrate.py",
-)
-
-
-def pytest_collection_modifyitems(items):
-    rank = {name: i for i, name in enumerate(LONG_FILES)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FILES)))  # stable: the rest keep their order
 
 
 def _server_bin() -> Path | None:
