@@ -15,22 +15,29 @@ pytestmark = [
     pytest.mark.slow,
     pytest.mark.skipif(not REAL.is_dir(), reason="the real Snapir logs (../shared/data/snapir-akit) are not here"),
 ]
+SPAN_S = 200.0  # the first 200 s of each real mission: the whole pipeline in half the time of the 400 s logs
 BLANK = range(100, 120)  # DVL rows (= epochs) 100 .. 119: 20 s at 1 Hz
 DROPPED = 6  # scheduled outage epochs (k mod 4 = 0) blank or with a blank past: 100, 104, ..., 120
 
 
+def first_lines(src, dest, span_s: float = SPAN_S) -> list[str]:
+    """Return and write to dest the header and the rows of a real log up to span_s seconds."""
+    lines = src.read_text().splitlines()
+    kept = [lines[0]] + [row for row in lines[1:] if float(row.split(",")[0]) <= span_s]
+    dest.write_text("\n".join(kept) + "\n")
+    return kept
+
+
 def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp_path):
     raw = tmp_path / "real"
-    raw.mkdir()
-    for k in (1, 3):  # links, not copies: the real logs stay where they are
-        (raw / f"Trajectory{k}").symlink_to(REAL / f"Trajectory{k}")
-    two = raw / "Trajectory2"  # a test mission of profile=tiny
-    two.mkdir()
-    for kind in ("IMU", "GT"):
-        (two / f"{kind}_trajectory2.csv").symlink_to(REAL / "Trajectory2" / f"{kind}_trajectory2.csv")
-    real_dvl = REAL / "Trajectory2" / "DVL_trajectory2.csv"
     before = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in REAL.glob("Trajectory[123]/*.csv")}
-    lines = real_dvl.read_text().splitlines()
+    for k in (1, 2, 3):  # Trajectory2 is a test mission of profile=tiny
+        (raw / f"Trajectory{k}").mkdir(parents=True)
+        for kind in ("IMU", "DVL", "GT"):
+            name = f"{kind}_trajectory{k}.csv"
+            first_lines(REAL / f"Trajectory{k}" / name, raw / f"Trajectory{k}" / name)
+    two = raw / "Trajectory2"
+    lines = (two / "DVL_trajectory2.csv").read_text().splitlines()
     for r in BLANK:  # what an RDI DVL reports without bottom lock: its -32768 mm/s sentinel, in m/s
         lines[r + 1] = lines[r + 1].split(",")[0] + ",-32.768,-32.768,-32.768"
     (two / "DVL_trajectory2.csv").write_text("\n".join(lines) + "\n")
@@ -59,7 +66,7 @@ def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp
 
     summary = json.loads((project / "data/dataset/summary.json").read_text())
     assert [m["mission"] for m in summary["missions"]] == ["Trajectory1", "Trajectory2", "Trajectory3"]
-    assert all(m["epochs"] == 399 for m in summary["missions"])
+    assert all(m["epochs"] == 199 for m in summary["missions"])  # DVL rows up to 200 s, less epoch 0
     two_summary = summary["missions"][1]
     assert two_summary["invalid_epochs"] == 20 and two_summary["invalid_by_check"]["sentinel"] == 20
     assert two_summary["dropped_samples"] == 23 and two_summary["dropped_outage_epochs"] == DROPPED
@@ -68,7 +75,7 @@ def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp
     # The test mission's scored epochs: none blank, none whose past is blank; the metrics are those of them.
     scored = pd.read_csv(project / "reports/predictions/Trajectory2.csv")
     assert not (set(scored["t_s"].round(6)) & (t_blank | {t_after}))
-    # The outage epochs of a clean mission of the same 399-epoch length (Trajectory1), less the dropped ones.
+    # The outage epochs of a clean mission of the same 199-epoch length (Trajectory1), less the dropped ones.
     assert len(scored) == summary["missions"][0]["outage_epochs"] - DROPPED
     metrics = json.loads((project / "reports/metrics.json").read_text())
     assert sorted(metrics["folds"]) == ["Trajectory2"]
