@@ -144,3 +144,18 @@ def test_a_dvl_at_a_rate_the_model_cannot_read_is_refused_naming_it(plain, tmp_p
     )
     with pytest.raises(RawLogError, match=message):
         read_mission(mission, IngestConfig())
+
+
+def test_a_half_hertz_dvl_is_forecast_at_its_rate_in_a_study_of_its_own(plain, tmp_path):
+    folder, want = plain
+    mission = tmp_path / "Trajectory1"
+    shutil.copytree(folder, mission)
+    dvl = frames(folder)["DVL"]
+    dvl.iloc[::2].to_csv(mission / "DVL_trajectory1.csv", index=False, float_format="%.17g")  # every other epoch
+    slow = IngestConfig(window=200)  # the model at imu_rate_hz / window = 0.5 Hz
+    table = read_mission(mission, slow)
+    assert len(table) == len(dvl.iloc[::2]) - 1 and table["epoch"].iloc[0] == 1
+    windows = imu_window_array(table, 200)  # (t_{k-1}, t_k], two seconds of IMU at 100 Hz: the 1 Hz mission's two
+    one_hz = imu_window_array(want, 100)
+    np.testing.assert_allclose(windows[:, 100:], one_hz[1::2][: len(table)], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(windows[:, :100], one_hz[0::2][: len(table)], rtol=0, atol=1e-12)
