@@ -14,7 +14,6 @@ from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import resample_poly
 
 from stbeamsnet.errors import RawLogError
 
@@ -43,6 +42,8 @@ def imu_at_rate(
         )
     if abs(raw_hz / rate_hz - 1) <= SAME_RATE:
         return imu
+    from scipy.signal import resample_poly  # 1.3 s to import: only for a log that needs it, not every stage start
+
     ratio = Fraction(rate_hz / raw_hz).limit_denominator(MAX_DENOMINATOR)
     nominal_hz = rate_hz * ratio.denominator / ratio.numerator
     uniform = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * nominal_hz + 1e-9)) + 1) / nominal_hz
