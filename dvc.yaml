@@ -300,11 +300,10 @@ stages:
       - paths.simulated
       - model
       - train.lr
-    outs:                 # cache: false, so the report is committed to git and readable on the forge
-      - reports/report.md:
+    outs:                 # cache: false, so the report is committed to git and readable on the forge; the
+      - reports/report.md:  # self-contained HTML (its figures embedded, 2 MB) stays in DVC's cache
           cache: false
-      - reports/report.html:
-          cache: false
+      - reports/report.html
       - reports/plots:
           cache: false
     metrics:

@@ -12,7 +12,7 @@ import pytest
 from stbeamsnet.config import compose, to_dataclass
 from stbeamsnet.data.beams import beam_velocities
 from stbeamsnet.data.ingest import IngestConfig, ignored, ingest, read_mission
-from stbeamsnet.data.layout import G_MPS2, DvlLayout, ImuLayout, Layout
+from stbeamsnet.data.layout import G_MPS2, DvlLayout, GtLayout, ImuLayout, Layout
 from stbeamsnet.data.rawfiles import SNAPIR
 from stbeamsnet.errors import ConfigError, RawLogError
 
@@ -153,6 +153,10 @@ def test_a_declared_dvl_rotation_turns_the_imu_into_the_dvls_axes(plain, tmp_pat
         ({"dvl": DvlLayout(beams=("a", "b", "c"))}, r"dvl\.beams must name the 4 beam columns or none, got 3"),
         ({"dvl": DvlLayout(rotation=((1, 0, 0), (0, 1, 0), (0, 0, -1)))}, r"dvl\.rotation must be a 3 x 3 rotation"),
         ({"imu": ImuLayout(gyro_unit="rpm")}, r"imu\.gyro_unit: unknown unit 'rpm' \(known: rad/s, deg/s\)"),
+        (
+            {"gt": GtLayout(velocity=("vn", "ve"))},
+            r"gt\.velocity must name 3 columns \(x, y, z, in that order\), got 2",
+        ),
     ],
 )
 def test_a_layout_no_reader_can_use_is_refused_naming_its_key(change, message):

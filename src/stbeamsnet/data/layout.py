@@ -149,20 +149,12 @@ def check_layout(layout: Layout) -> None:
     for name, unit, kind in units:
         if unit not in UNITS[kind]:
             raise ConfigError(f"{key}.{name}: unknown unit {unit!r} (known: {', '.join(UNITS[kind])})")
-    for name, columns in (
-        ("imu.acc", layout.imu.acc),
-        ("imu.gyro", layout.imu.gyro),
-        ("dvl.velocity", layout.dvl.velocity),
-    ):
+    triples = ("imu.acc", "imu.gyro", "dvl.velocity", "gt.position", "gt.velocity", "gt.attitude")
+    for name in triples:
+        stream, field_name = name.split(".")
+        columns = getattr(getattr(layout, stream), field_name)
         if len(columns) != 3:
-            raise ConfigError(f"{key}.{name} must name 3 columns (x, y, z), got {len(columns)}")
-    for name, columns in (
-        ("gt.position", layout.gt.position),
-        ("gt.velocity", layout.gt.velocity),
-        ("gt.attitude", layout.gt.attitude),
-    ):
-        if len(columns) != 3:
-            raise ConfigError(f"{key}.{name} must name 3 columns, got {len(columns)}")
+            raise ConfigError(f"{key}.{name} must name 3 columns (x, y, z, in that order), got {len(columns)}")
     if layout.dvl.beams and len(layout.dvl.beams) != 4:
         raise ConfigError(f"{key}.dvl.beams must name the 4 beam columns or none, got {len(layout.dvl.beams)}")
     if not 0 < layout.dvl.beam_theta_deg < 90:
