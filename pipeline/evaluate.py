@@ -8,7 +8,7 @@ import hydra
 from stbeamsnet import tracking
 from stbeamsnet.config import plain, simulated_missions, to_dataclass
 from stbeamsnet.errors import one_line_errors
-from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon
+from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon, validation_lines
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
@@ -51,11 +51,8 @@ def main(cfg) -> None:
             f"evaluate: {method:18s} rmse {m['rmse']:.4f} m/s, {m['vs_ma_pct']:+.1f} % vs MA "
             f"(95 % CI {low:+.1f} .. {high:+.1f}), {m['x_oracle']:.2f} x oracle"
         )
-    for method, m in metrics["validation"]["methods"].items():
-        print(
-            f"evaluate: validation {method:18s} rmse {m['rmse_mps']:.4f} m/s, "
-            f"at {metrics['validation']['steps'][-1]} s {m['horizon_rmse_mps'][-1]:.3f} m/s"
-        )
+    for line in validation_lines(metrics["validation"]):
+        print(f"evaluate: {line}")
     print(f"evaluate: {horizon['outages']} outages of {cfg.horizon.max_s} s in {cfg.paths.horizon_metrics}")
 
 

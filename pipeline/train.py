@@ -23,12 +23,10 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import load
 from stbeamsnet.data.split import read_folds, read_stats
 from stbeamsnet.errors import ConfigError, one_line_errors
-from stbeamsnet.evaluation.entries import Entry, run_entries
-from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon
-from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, Tracking
+from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon, validation_lines
 from stbeamsnet.evaluation.horizon import HorizonConfig, check_horizon
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig, check_train, exports
+from stbeamsnet.model.settings import TrainConfig, check_train, exports
 from stbeamsnet.names import MODEL, PAPER
 
 
@@ -66,6 +64,10 @@ def main(cfg) -> None:
             f"train.fold: {train.fold} is not in split.test_missions ({', '.join(cfg.split.test_missions)}) nor 'all'"
         )
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
+    # Lightning's import (about 6 s) after every check: a bad key fails in a second or two.
+    from stbeamsnet.evaluation.entries import Entry, run_entries
+    from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, Tracking
+
     folds = read_folds(Path(cfg.paths.split))
     names = list(folds) if train.fold == "all" else [train.fold]
     root = Path(hydra_cfg.runtime.output_dir) if sweep else Path(".")
@@ -113,7 +115,7 @@ def main(cfg) -> None:
         )
     seeds, paper_seeds = chosen.get("configured", []), chosen.get("paper", [])
     if sweep and seeds:
-        evaluate(
+        metrics = evaluate(
             root / cfg.paths.forecasts,
             names,
             seeds,
@@ -122,8 +124,10 @@ def main(cfg) -> None:
             cfg.seed,
             root / cfg.paths.metrics,
             root / cfg.paths.predictions,
-            root / cfg.paths.fold_metrics,
+            root / cfg.paths.fold_metrics,  # validation: what compares the sweep's jobs
         )
+        for line in validation_lines(metrics["validation"]):
+            print(f"train: {overrides}: {line}")
         evaluate_horizon(
             root / cfg.paths.horizon,
             names,

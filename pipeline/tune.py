@@ -21,8 +21,8 @@ from stbeamsnet.data.split import fold_samples, read_folds, read_stats
 from stbeamsnet.errors import one_line_errors
 from stbeamsnet.evaluation.evaluate import EvaluateConfig
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig, check_train
-from stbeamsnet.tuning import results, runs, settings, space, trials
+from stbeamsnet.model.settings import TrainConfig, check_train
+from stbeamsnet.tuning import results, runs, settings, space
 from stbeamsnet.tuning.storage import ensure_default_study_file, open_storage, open_study, study_name
 
 
@@ -44,6 +44,8 @@ def main(cfg) -> None:
         results.check_inputs(paths, fold.name)
     storage = open_storage(tune.storage, paths.study, tune.heartbeat_s)
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
+    from stbeamsnet.tuning import trials  # Lightning's import (about 6 s) after the checks above
+
     samples = load(Path(cfg.paths.dataset) / "samples.npz")
     imu_len = train.imu_intervals * cfg.ingest.window
     train_s, val_s, test_s = fold_samples(samples, fold, cfg.dataset.train_on, imu_len)

@@ -111,7 +111,7 @@ def test_every_dataclass_default_is_the_value_of_conf():
     from stbeamsnet.data.simulate import SimConfig
     from stbeamsnet.evaluation.horizon import HorizonConfig
     from stbeamsnet.model.network import ModelConfig
-    from stbeamsnet.model.training import TrainConfig
+    from stbeamsnet.model.settings import TrainConfig
     from stbeamsnet.tuning.settings import TuneConfig
 
     cfg = compose(["~profile"])  # conf/config.yaml itself; a profile overrides some of it
@@ -132,7 +132,7 @@ def test_every_dataclass_default_is_the_value_of_conf():
 
 
 def test_a_key_deleted_from_conf_is_refused_not_defaulted():
-    from stbeamsnet.model.training import TrainConfig
+    from stbeamsnet.model.settings import TrainConfig
 
     train = plain(compose())["train"]
     del train["patience"]

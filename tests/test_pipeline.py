@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 from stbeamsnet.evaluation.baselines import BASELINES
-from stbeamsnet.model.training import TrainConfig
+from stbeamsnet.model.settings import TrainConfig
 
 pytestmark = pytest.mark.slow  # each test runs `dvc repro` in a fresh project
 
@@ -247,34 +247,37 @@ REAL = ROOT.parent / "shared" / "data" / "snapir-akit"
 ENTRY = "train"
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
-def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tmp_path, sig):
+def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tmp_path):
     # The one fold and seed the test watches (and the paper setup's run): a run depends on its own fold and seed
-    # alone, so it ends as the whole tiny project's does.
+    # alone, so it ends as the whole tiny project's does. Interrupted twice: Ctrl-C (SIGINT), then, once it has
+    # resumed and written a checkpoint of its own, SIGKILL, which leaves no chance to clean up.
     project = make_project(tmp_path, ["profile=tiny", "split.test_missions=[Trajectory1]", "train.seeds=[42]"])
     dvc(project, "repro", "split")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    output = tmp_path / "interrupted.log"
-    with open(output, "w") as out:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "dvc", "repro", ENTRY],
-            cwd=project,
-            env=env,
-            start_new_session=True,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )
     ckpt = project / "models" / "Trajectory1" / "seed42" / "last.ckpt"
-    deadline = time.time() + 120
-    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    assert proc.poll() is None, output.read_text()[-3000:]
-    os.killpg(proc.pid, sig)
-    proc.wait(timeout=60)
     done = [Path("reports/fold_metrics/Trajectory1/seed42.json"), Path("reports/forecasts/Trajectory1/seed42.csv")]
-    assert proc.returncode != 0 and not any((project / p).exists() for p in done), output.read_text()[-3000:]
-    status = dvc(project, "status", ENTRY)
-    assert ENTRY in status  # DVC does not take the killed entry as done
+    for sig in (signal.SIGINT, signal.SIGKILL):
+        before = ckpt.stat().st_mtime_ns if ckpt.exists() else None
+        output = tmp_path / f"interrupted-{sig.name}.log"
+        with open(output, "w") as out:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "dvc", "repro", ENTRY],
+                cwd=project,
+                env=env,
+                start_new_session=True,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None:
+            if ckpt.exists() and ckpt.stat().st_mtime_ns != before:  # a checkpoint of this run
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, output.read_text()[-3000:]
+        os.killpg(proc.pid, sig)
+        proc.wait(timeout=60)
+        assert proc.returncode != 0 and not any((project / p).exists() for p in done), output.read_text()[-3000:]
+        assert ENTRY in dvc(project, "status", ENTRY)  # DVC does not take the killed entry as done
     log = dvc(project, "repro", ENTRY)
     assert f"Running stage '{ENTRY}'" in log
     uninterrupted, _ = tiny  # the entry resumed from its last checkpoint ends as the uninterrupted one did

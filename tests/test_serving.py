@@ -28,7 +28,8 @@ from stbeamsnet.evaluation.kalman import measurement_variance
 from stbeamsnet.model.export import load_exported
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.runtime import OnnxForecast
-from stbeamsnet.model.training import TrainConfig, forecast, load_module
+from stbeamsnet.model.settings import TrainConfig
+from stbeamsnet.model.training import forecast, load_module
 from tables import mission_table
 from tiny_project import ROOT, free_port
 

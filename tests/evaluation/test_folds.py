@@ -14,7 +14,7 @@ from stbeamsnet.data.split import fit_stats, fold_samples, make_folds
 from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, run_fold
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig
+from stbeamsnet.model.settings import TrainConfig
 from tables import mission_table
 
 MISSIONS = ["M1", "M2", "M3"]

@@ -5,7 +5,8 @@ import torch
 
 from stbeamsnet.data.split import fit_stats
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig, fit
+from stbeamsnet.model.settings import TrainConfig
+from stbeamsnet.model.training import fit
 from tables import mission_samples
 
 TINY = ModelConfig(gamma=1, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False)

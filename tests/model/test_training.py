@@ -11,12 +11,10 @@ from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.batches import WindowsDataModule, rolled_out
 from stbeamsnet.model.network import ModelConfig, input_channels, integrals, rotation_terms
 from stbeamsnet.model.reckoning import carried, carry_share, carry_weights
+from stbeamsnet.model.settings import TrainConfig, check_train, exports
 from stbeamsnet.model.training import (
     RIDGE_PENALTY,
-    TrainConfig,
     channel_stats,
-    check_train,
-    exports,
     fit,
     forecast,
     load_module,

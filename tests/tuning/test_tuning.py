@@ -33,7 +33,7 @@ from stbeamsnet.evaluation.baselines import BASELINES
 from stbeamsnet.evaluation.forecasts import noise_draws, predictions_table, table_metrics
 from stbeamsnet.io import write_json
 from stbeamsnet.model.network import ModelConfig, check_config
-from stbeamsnet.model.training import TrainConfig
+from stbeamsnet.model.settings import TrainConfig
 from stbeamsnet.tuning import trials as tuning_trials
 from stbeamsnet.tuning.results import importances, sync_tracking, trial_counts, trials_table
 from stbeamsnet.tuning.runs import open_tracking

@@ -272,6 +272,15 @@ def validation_summary(folder: Path, folds: list[str], seeds: list[int], paper_s
     }
 
 
+def validation_lines(validation: dict) -> list[str]:
+    """Return one printed line per method of `validation_summary`: its one-epoch and its last step's RMSE."""
+    last = validation["steps"][-1]
+    return [
+        f"validation {method:18s} rmse {m['rmse_mps']:.4f} m/s, at {last} s {m['horizon_rmse_mps'][-1]:.3f} m/s"
+        for method, m in validation["methods"].items()
+    ]
+
+
 def horizon_file(folder: Path, fold: str, seed: int, setup: str = "configured") -> Path:
     """Return the path of a fold x seed long-outage forecasts file written by the train stage."""
     return forecast_file(folder, fold, seed, setup)

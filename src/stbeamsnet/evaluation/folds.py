@@ -37,7 +37,8 @@ from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.io import atomic_file, write_json
 from stbeamsnet.model.export import export_onnx, export_torchscript, input_ranges
 from stbeamsnet.model.network import ModelConfig, check_config, raw_channels
-from stbeamsnet.model.training import TrainConfig, fit, forecast
+from stbeamsnet.model.settings import TrainConfig
+from stbeamsnet.model.training import fit, forecast
 from stbeamsnet.names import COMBINED, KF, MA, MODEL, run_name
 
 

@@ -18,14 +18,12 @@ from stbeamsnet.errors import ConfigError, InputError
 from stbeamsnet.evaluation.forecasts import draw_predictions, table_metrics
 from stbeamsnet.io import atomic_file, read_json, write_json
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import fit
 from stbeamsnet.names import MA, MODEL
 from stbeamsnet.plots import importance_figure, tuning_history_figure
-from stbeamsnet.tuning.runs import StudyTracking, state_tag
+from stbeamsnet.tuning.runs import PARAMS, RUN, StudyTracking, retried, state_tag
 from stbeamsnet.tuning.settings import Objective, TuneConfig, TuningPaths
 from stbeamsnet.tuning.space import KEYS, SpaceConfig, view_distributions
 from stbeamsnet.tuning.storage import Storage
-from stbeamsnet.tuning.trials import PARAMS, RUN, retried
 
 
 def trial_counts(study: optuna.Study) -> dict[str, int]:
@@ -85,6 +83,8 @@ def score_tuned(objective: Objective, model: ModelConfig, lr: float, test: dict,
     """Return {method: metrics} on the test outages of `model` trained on the fold with train.* settings."""
     # fit keeps model_dir only when its checkpoints are of this very run, so an interrupted final
     # training resumes and an earlier best configuration is never continued.
+    from stbeamsnet.model.training import fit  # Lightning's import: after the stage's checks
+
     module = fit(
         objective.train,
         objective.val,

@@ -17,6 +17,12 @@ from stbeamsnet import tracking
 
 STUDY_TAG = "stbeamsnet.study"
 PARENT = "mlflow_parent"  # the study's user attr: its MLflow parent run
+PARAMS, RUN, PROCESS = "params", "mlflow_run", "process"  # trial user attrs; PROCESS is host:pid
+
+
+def retried(trials) -> set[int]:
+    """Return the numbers of the trials that a retry replaced."""
+    return {n for t in trials for n in t.system_attrs.get("retry_history", [])}
 
 
 @dataclass(frozen=True)

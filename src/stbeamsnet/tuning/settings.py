@@ -9,7 +9,7 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.split import Fold
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig
+from stbeamsnet.model.settings import TrainConfig
 from stbeamsnet.names import run_name
 from stbeamsnet.tuning.space import SpaceConfig
 

@@ -28,7 +28,7 @@ from optuna.trial import TrialState
 
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.io import digest
-from stbeamsnet.model.training import FUSED
+from stbeamsnet.model.settings import FUSED
 from stbeamsnet.tuning.settings import Objective, TuneConfig
 
 BEAT = "stbeamsnet:heartbeat"  # a journal trial's system attr: the time of its last heartbeat [s]

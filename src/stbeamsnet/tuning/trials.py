@@ -31,12 +31,11 @@ from optuna.trial import TrialState
 from optuna_integration import PyTorchLightningPruningCallback
 
 from stbeamsnet.model.training import fit
-from stbeamsnet.tuning.runs import StudyTracking, end_trial_run, start_trial_run
+from stbeamsnet.tuning.runs import PARAMS, PROCESS, RUN, StudyTracking, end_trial_run, retried, start_trial_run
 from stbeamsnet.tuning.settings import Objective, TuneConfig, check_settings
 from stbeamsnet.tuning.space import KEYS, check_space, suggest
 from stbeamsnet.tuning.storage import quiet
 
-PARAMS, RUN, PROCESS = "params", "mlflow_run", "process"  # trial user attrs; PROCESS is host:pid
 COUNTED = (TrialState.COMPLETE, TrialState.PRUNED)  # the trials that tune.n_trials counts
 PLACES = (*COUNTED, TrialState.RUNNING, TrialState.WAITING)  # those that hold one of its places
 
@@ -52,11 +51,6 @@ def sampler(seed: int, number: int, tune: TuneConfig) -> optuna.samplers.BaseSam
 def counted(study: optuna.Study) -> int:
     """Return the number of trials that count toward tune.n_trials: the complete and pruned ones."""
     return len(study.get_trials(deepcopy=False, states=COUNTED))
-
-
-def retried(trials) -> set[int]:
-    """Return the numbers of the trials that a retry replaced."""
-    return {n for t in trials for n in t.system_attrs.get("retry_history", [])}
 
 
 class TakenOver(Exception):
