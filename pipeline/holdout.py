@@ -45,6 +45,7 @@ def main(cfg) -> None:
         seeds=tuple(cfg.train.seeds),
         paper_seeds=tuple(cfg.paper_setup.seeds),
         metrics=Path(cfg.paths.metrics),
+        horizon_metrics=Path(cfg.paths.horizon_metrics),
         validation_dir=Path(cfg.paths.fold_metrics),
     )
     result = run_holdout(
@@ -59,6 +60,7 @@ def main(cfg) -> None:
         commit=tracking.git_commit(),
         threads=cfg.train.threads,
         progress=True,
+        max_s=cfg.horizon.max_s,
     )
     print(f"holdout: {', '.join(result['missions'])} of holdout.seed={holdout.seed}, never seen by a choice")
     for method, m in result["methods"].items():
@@ -67,6 +69,10 @@ def main(cfg) -> None:
         if across:
             line += f", better than MA on {across['better']} of {across['missions']} missions"
         print(line)
+    horizon = result["horizon"]
+    last = horizon["steps"][-1]
+    for method, m in horizon["methods"].items():
+        print(f"holdout: {label(method):26s} {horizon['outages']} outages, at {last} s rmse {m['rmse'][-1]:.3f} m/s")
     print(f"holdout: wrote {holdout.out_json} and {holdout.out_md}")
 
 

@@ -20,25 +20,26 @@ from stbeamsnet.data.simulate import SimConfig
 from stbeamsnet.data.split import fold_samples, make_split, newest_imu, read_folds, read_stats
 from stbeamsnet.data.validity import epoch_validity
 from stbeamsnet.errors import ConfigError, InputError
+from stbeamsnet.evaluation.baselines import BASELINES
 from stbeamsnet.evaluation.folds import FoldOutputs
 from stbeamsnet.evaluation.forecasts import noise_draws
+from stbeamsnet.evaluation.horizon import long_outages
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.holdout import (
-    RULE,
-    TITLE,
     Development,
     HoldoutConfig,
     build_holdout,
     check_holdout,
     checkpoint,
     development_axes,
-    markdown,
     run_holdout,
     trained_models,
 )
 from stbeamsnet.model.network import ModelConfig
-from stbeamsnet.model.training import TrainConfig, fit, forecast, load_module
+from stbeamsnet.model.settings import TrainConfig
+from stbeamsnet.model.training import fit, forecast, load_module
 from stbeamsnet.recursion import recursive_forecast
+from stbeamsnet.reporting.holdout import RULE, TITLE, markdown
 
 # Lightning's, of the checkpoint folders the train stage's fingerprint file shares and of its own internals
 pytestmark = pytest.mark.filterwarnings("ignore:.*exists and is not empty", "ignore:.*LeafSpec")
@@ -47,6 +48,7 @@ SIM = replace(SimConfig(), n_missions=3, duration_s=80.0)  # the shortest missio
 DATASET, OUTAGE, INGEST = DatasetConfig(), OutageConfig(), IngestConfig()
 FOLDS = ("Trajectory1", "Trajectory2")
 DRAWS = 2
+MAX_S = 10  # the long outages' length: 6 of them in an 80 s mission
 QUICK = dict(target="residual", max_epochs=1, patience=1, batch_size=64, fresh_noise=False, threads=1)
 QUICK.update(ema_decay=0.0, rollout=0.0, val_draws=1, schedule="constant", optimizer="adam", weight_decay=0.0)
 # (setup, seed, model, train): a configured model seeing one DVL interval of IMU, the paper's two
@@ -100,7 +102,9 @@ def holdout_cfg(folder: Path, seed: int = 1042) -> HoldoutConfig:
 
 
 def score(cfg: HoldoutConfig, dev: Development) -> dict:
-    return run_holdout(cfg, dev, SIM, INGEST, DATASET, OUTAGE, draws=DRAWS, resamples=100, commit="abc1234")
+    return run_holdout(
+        cfg, dev, SIM, INGEST, DATASET, OUTAGE, draws=DRAWS, resamples=100, commit="abc1234", max_s=MAX_S
+    )
 
 
 @pytest.fixture(scope="module")
@@ -209,6 +213,44 @@ def test_the_pooled_rmse_is_the_one_of_the_forecasts(dev, scored):
     assert net["across_missions"]["missions"] == 2 and "across_missions" not in ma
 
 
+def test_the_long_outages_are_every_method_recursively_through_the_holdouts_outages(dev, scored):
+    _, development = dev
+    cfg, result = scored
+    horizon = result["horizon"]
+    samples = load(Path(cfg.dir) / "dataset" / "samples.npz")
+    assert horizon["steps"] == list(range(1, MAX_S + 1)) and horizon["outages"] == 12  # 6 in each 80 s mission
+    modules = {name: load_module(path) for _, name, path in trained_models(development)}
+
+    def recursed(f, imu_len):
+        drawn = noise_draws(long_outages(newest_imu(samples, imu_len), MAX_S), DATASET.noise, DRAWS, 1042)
+        return drawn[0], [recursive_forecast(f, d["imu"], d["dvl_past"], d["step"]) for d in drawn]
+
+    def per_step(truth, forecasts):  # the speed RMSE at each step, every model and draw pooled
+        speed = np.linalg.norm(truth["target"].astype(np.float64), axis=1)
+        e = np.concatenate([np.linalg.norm(np.asarray(v, np.float64), axis=1) - speed for v in forecasts])
+        step = np.tile(truth["step"], len(forecasts))
+        return [float(np.sqrt(np.mean(e[step == s] ** 2))) for s in range(MAX_S)]
+
+    truth, ma = recursed(BASELINES["ma"], 8)
+    assert horizon["methods"]["ma"]["rmse"] == pytest.approx(per_step(truth, ma), rel=1e-9)
+    nets = {}
+    for name in result["models"]["st_beamsnet"] + result["models"]["st_beamsnet_paper"]:
+        m = modules[name]
+        nets[name] = recursed(lambda b, m=m: forecast(m, b["imu"], b["dvl_past"]), m.hparams.imu_len)[1]
+    configured = sum((nets[n] for n in result["models"]["st_beamsnet"]), [])
+    assert horizon["methods"]["st_beamsnet"]["rmse"] == pytest.approx(per_step(truth, configured), rel=1e-5)
+    ensemble = [np.mean([nets[n][d] for n in result["models"]["st_beamsnet"]], axis=0) for d in range(DRAWS)]
+    assert horizon["methods"]["st_beamsnet_ens"]["rmse"] == pytest.approx(per_step(truth, ensemble), rel=1e-5)
+    paper = sum((nets[n] for n in result["models"]["st_beamsnet_paper"]), [])
+    assert horizon["methods"]["st_beamsnet_paper"]["rmse"] == pytest.approx(per_step(truth, paper), rel=1e-5)
+    assert horizon["methods"]["kf"]["rmse"] == pytest.approx(per_step(truth, recursed(KF, 100)[1] * 2), rel=1e-9)
+    assert set(horizon["methods"]) >= {"st_beamsnet_ma", "oracle", "last", "linear"}
+    assert all(len(v["position_rms_m"]) == MAX_S for v in horizon["methods"].values())
+    # The oracle's error is its measurement errors' mean, whatever the step: below every forecaster's at the last.
+    last = {m: v["rmse"][-1] for m, v in horizon["methods"].items()}
+    assert last["oracle"] < min(v for m, v in last.items() if m != "oracle")
+
+
 def test_a_missing_model_is_named_in_one_line(dev):
     _, development = dev
     missing = checkpoint(development.models_dir, "Trajectory1", 43)
@@ -250,6 +292,9 @@ def test_the_report_separates_the_folds_from_the_missions_no_choice_has_seen(sco
     ours = result["methods"]["st_beamsnet"]
     assert f"| ST-BeamsNet | 0.0500 | +12.5 | {ours['rmse']:.4f} | {ours['vs_ma_pct']:+.1f} |" in text
     assert "the folds that shaped the configuration" in text and "missions no choice has seen" in text
+    ma = result["horizon"]["methods"]["ma"]["rmse"]
+    assert f"## Long outages of {MAX_S} s" in text
+    assert f"| MA | n/a | n/a | {ma[0]:.3f} | {ma[-1]:.3f} |" in text  # at 1 and 10 s; no folds' horizon.json given
 
 
 def test_make_holdout_runs_the_entry_point():

@@ -10,6 +10,10 @@ filter's constants and ST-BeamsNet + MA's weights). A hold-out mission chooses n
 the ones the development missions chose (the dataset stage's summary.json), each model brings its own
 normalisation, and the noise of the hold-out's DVL vectors and of its test draws comes from holdout.seed alone.
 
+It scores the long outages too, cut as the train stage cuts a test mission's (horizon.max_s epochs, one starting
+every max_s + n epochs) and forecast recursively by every method: the long-outage levers were chosen on the folds
+as well, and it is there that the folds' figures carried over least to missions never seen.
+
 The rule: a new holdout.seed for every new configuration; never tune on it. `run_holdout` refuses a seed that
 already scored other models (the previous holdout.out_json, by the models' hash); the same models scored
 again give the same bytes.
@@ -23,29 +27,40 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, make_dataset
 from stbeamsnet.data.ingest import IngestConfig, ingest
-from stbeamsnet.data.levelling import label
 from stbeamsnet.data.samples import load, select
 from stbeamsnet.data.sensors import write_missions
 from stbeamsnet.data.simulate import SimConfig
 from stbeamsnet.data.split import newest_imu
 from stbeamsnet.errors import ConfigError, InputError
 from stbeamsnet.evaluation.baselines import BASELINES
-from stbeamsnet.evaluation.forecasts import network, noise_draws
-from stbeamsnet.evaluation.horizon import oracle
+from stbeamsnet.evaluation.combination import combine
+from stbeamsnet.evaluation.forecasts import horizon_table, network, noise_draws
+from stbeamsnet.evaluation.horizon import horizon_metrics, oracle
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import atomic_dir, atomic_file, read_json, write_json
-from stbeamsnet.names import COMBINED, ENSEMBLE, KF, MA, MODEL, ORACLE, PAPER, run_name
-from stbeamsnet.names import label as method_label
+from stbeamsnet.names import (
+    COMBINED,
+    ENSEMBLE,
+    KF,
+    MA,
+    MODEL,
+    ORACLE,
+    PAPER,
+    columns,
+    methods_of,
+    run_name,
+    std_columns,
+)
 from stbeamsnet.recursion import outage_steps, recursive_forecast
+from stbeamsnet.reporting.holdout import RULE, markdown
 
 PREFIX = "Holdout"  # the hold-out's missions are Holdout1..N, never a development mission's TrajectoryK
-TITLE = "Missions no choice has seen"
-RULE = "a new holdout.seed for every new configuration; never tune on it"
 
 
 @dataclass(frozen=True)
@@ -68,6 +83,7 @@ class Development:
     seeds: tuple[int, ...]
     paper_seeds: tuple[int, ...] = ()
     metrics: Path | None = None  # the evaluate stage's metrics.json: the folds' own figures, shown beside
+    horizon_metrics: Path | None = None  # its horizon.json: the folds' long-outage figures, shown beside
     validation_dir: Path | None = None  # fold_metrics: <fold>/seed<s>.validation.json, the kf and combination fits
 
 
@@ -202,6 +218,62 @@ def forecast_all(
     return test, out
 
 
+def one_method(table: pd.DataFrame, method: str) -> pd.DataFrame:
+    """Return a long-outage table's rows with their outage, step, interval and truth, and one method's forecast."""
+    forecasts = {c for m in methods_of(table) for c in columns(m) + std_columns(m)}
+    return table[[c for c in table.columns if c not in forecasts] + columns(method)]
+
+
+def horizon_all(
+    samples: dict,
+    modules: list[tuple[str, object]],
+    noise,
+    draws: int,
+    seed: int,
+    max_s: int,
+    fits=None,
+    progress: bool = False,
+) -> dict[str, pd.DataFrame]:
+    """Return {method: its long-outage table}: the outages of max_s epochs of every hold-out mission (cut as the
+    train stage cuts a test mission's), forecast recursively under `draws` noise draws of `seed`. A network's models
+    follow one another (a `seed` column numbers the models); the ensemble is the mean of the configured models'
+    forecasts at every step, each fed back its own; the baselines and the oracle come once; with `fits`
+    (fitted_beside's, per module) each configured run's Kalman filter and ST-BeamsNet + MA come with what it fitted."""
+    from tqdm import tqdm
+
+    tables: dict[str, list[pd.DataFrame]] = {}
+    runs = tqdm(list(zip(modules, fits or [None] * len(modules))), desc="holdout: long outages", disable=not progress)
+    for i, ((method, module), scores) in enumerate(runs):
+        long = newest_imu(samples, module.hparams.imu_len)
+        kf = KalmanFilter.from_dict(scores["kf"]) if scores is not None else None
+        table = horizon_table(module, long, max_s, noise, draws, seed, method, kf)
+        if scores is not None:
+            table = combine(table, scores["combination_weights"])
+        kept = [method, COMBINED, KF] if scores is not None else [method]
+        if not tables:  # what no model changes: the baselines' and the oracle's forecasts, from the first model's
+            kept += [*BASELINES, ORACLE]
+        for m in kept:
+            tables.setdefault(m, []).append(one_method(table, m).assign(seed=i))
+    nets = tables[MODEL]
+    mean = np.mean([t[columns(MODEL)].to_numpy() for t in nets], axis=0)
+    ensemble = nets[0].drop(columns=columns(MODEL)).assign(**dict(zip(columns(ENSEMBLE), mean.T)))
+    order = [MODEL, ENSEMBLE, *(m for m in tables if m != MODEL)]
+    return {m: ensemble if m == ENSEMBLE else pd.concat(tables[m], ignore_index=True) for m in order}
+
+
+def horizon_scores(tables: dict[str, pd.DataFrame]) -> dict:
+    """Return the hold-out's long outages: per method and step, the speed RMSE [m/s], the RMS along-track distance
+    error [m] and the RMS horizontal position error [m] in the navigation frame (the simulated attitude is exact)."""
+    per = {m: horizon_metrics(t, nav_frame=True) for m, t in tables.items()}
+    first = per[MODEL]
+    return {
+        "steps": first["steps"],
+        "outages": first["outages"],
+        "elapsed_s": first["elapsed_s"],
+        "methods": {m: v["methods"][m] for m, v in per.items()},
+    }
+
+
 def rmse(truth: np.ndarray, rows: np.ndarray) -> float:
     """Return the speed RMSE [m/s] of forecasts (K, D, N, 3) of the N true vectors (N, 3), every row pooled."""
     k, d = rows.shape[:2]
@@ -232,6 +304,14 @@ def score(test: dict, forecasts: dict[str, np.ndarray], resamples: int, rng: np.
     return out
 
 
+def fold_horizon(horizon_path: Path | None) -> dict | None:
+    """Return {method: speed RMSE [m/s] per step} of the folds' long outages (the evaluate stage's horizon.json),
+    None without it."""
+    if horizon_path is None or not Path(horizon_path).is_file():
+        return None
+    return {m: v["rmse"] for m, v in read_json(horizon_path)["methods"].items()}
+
+
 def fold_figures(metrics_path: Path | None) -> dict | None:
     """Return {method: {rmse, vs_ma_pct}} pooled over the folds (the evaluate stage's verdict), None without it."""
     if metrics_path is None or not Path(metrics_path).is_file():
@@ -252,9 +332,10 @@ def run_holdout(
     commit: str,
     threads: int | None = None,
     progress: bool = False,
+    max_s: int | None = None,
 ) -> dict:
     """Return the hold-out's scores after writing holdout.dir, holdout.out_json and holdout.out_md; `threads`: torch's
-    (None: as it is)."""
+    (None: as it is); `max_s`: the long outages' length (horizon.max_s), None for the one-epoch case alone."""
     check_holdout(cfg, dev.seed)
     axes = development_axes(dev.dataset_dir, dataset, outage, dev.seed, ingest_cfg.window)
     models = trained_models(dev)
@@ -287,6 +368,11 @@ def run_holdout(
         fits,
     )
     methods = score(test, forecasts, resamples, np.random.default_rng([cfg.seed, 3]))
+    horizon = None
+    if max_s is not None:
+        named = [(m, module) for (m, _, _), module in zip(models, modules)]
+        horizon = horizon_scores(horizon_all(samples, named, dataset.noise, draws, cfg.seed, max_s, fits, progress))
+        horizon["folds"] = fold_horizon(dev.horizon_metrics)  # for comparison only
     result = {
         "rule": RULE,
         "seed": cfg.seed,
@@ -299,52 +385,9 @@ def run_holdout(
         "methods": methods,
         "folds": fold_figures(dev.metrics),  # the folds that shaped the configuration, for comparison only
     }
+    if horizon is not None:
+        result["horizon"] = horizon
     write_json(out_json, result)
     with atomic_file(Path(cfg.out_md)) as f:
         f.write(markdown(result))
     return result
-
-
-def _pct(x: float) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:+.1f}"
-
-
-def markdown(result: dict) -> str:
-    """Return the hold-out report: the folds that shaped the configuration beside the missions no choice has seen."""
-    missions, methods, folds = list(result["missions"]), result["methods"], result["folds"] or {}
-    models = result["models"]
-    counts = ", ".join(f"{len(v)} {method_label(m)}" for m, v in models.items())
-    lines = [
-        f"# {TITLE}",
-        "",
-        f"{len(missions)} simulated missions ({', '.join(missions)}) drawn with holdout.seed = {result['seed']} "
-        f"from the configuration's simulate.*, scored once by the models already trained ({counts}; commit "
-        f"{result['commit']}), levelled with the IMU axes' signs the development missions chose "
-        f"({label(result['levelling_axes'])}): {sum(m['outage_epochs'] for m in result['missions'].values())} "
-        f"outage epochs under {result['noise_draws']} noise draws. ST-BeamsNet pools every fold x seed model; "
-        "the ensemble is the mean forecast of all of them; the INS/DVL KF and ST-BeamsNet + MA pool every "
-        "configured run's, each with the constants and weights that run fitted.",
-        "",
-        f"**Rule: {RULE}.** `make holdout` after `make repro`.",
-        "",
-        "| method | the folds that shaped the configuration: RMSE [m/s] | vs MA [%] "
-        "| missions no choice has seen: RMSE [m/s] | vs MA [%] | mean over missions [%] (95 % t interval) "
-        "| better than MA | sign-flip p |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
-    ]
-    for m, v in methods.items():
-        f, across = folds.get(m), v.get("across_missions")
-        cells = [method_label(m), f"{f['rmse']:.4f}" if f else "n/a", _pct(f["vs_ma_pct"]) if f else "n/a"]
-        cells += [f"{v['rmse']:.4f}", _pct(v["vs_ma_pct"])]
-        if across:
-            low, high = across["t_ci"]
-            cells += [f"{_pct(across['mean_pct'])} ({_pct(low)} .. {_pct(high)})"]
-            cells += [f"{across['better']} of {across['missions']}", f"{across['sign_flip_p']:.3f}"]
-        else:
-            cells += ["", "", ""]
-        lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Speed RMSE [m/s] per mission:", "", "| method | " + " | ".join(missions) + " |"]
-    lines.append("|---|" + "---:|" * len(missions))
-    for m, v in methods.items():
-        lines.append(f"| {method_label(m)} | " + " | ".join(f"{v['missions'][n]['rmse']:.4f}" for n in missions) + " |")
-    return "\n".join(lines) + "\n"

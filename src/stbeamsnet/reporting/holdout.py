@@ -1,0 +1,90 @@
+"""The hold-out's report (reports/holdout.md): the folds that shaped the configuration beside the missions no choice
+has seen, the one-epoch case and the long outages."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stbeamsnet.data.levelling import label
+from stbeamsnet.names import ORACLE
+from stbeamsnet.names import label as method_label
+
+TITLE = "Missions no choice has seen"
+RULE = "a new holdout.seed for every new configuration; never tune on it"
+
+
+def _pct(x: float) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:+.1f}"
+
+
+def markdown(result: dict) -> str:
+    """Return the hold-out report: the folds that shaped the configuration beside the missions no choice has seen."""
+    missions, methods, folds = list(result["missions"]), result["methods"], result["folds"] or {}
+    models = result["models"]
+    counts = ", ".join(f"{len(v)} {method_label(m)}" for m, v in models.items())
+    lines = [
+        f"# {TITLE}",
+        "",
+        f"{len(missions)} simulated missions ({', '.join(missions)}) drawn with holdout.seed = {result['seed']} "
+        f"from the configuration's simulate.*, scored once by the models already trained ({counts}; commit "
+        f"{result['commit']}), levelled with the IMU axes' signs the development missions chose "
+        f"({label(result['levelling_axes'])}): {sum(m['outage_epochs'] for m in result['missions'].values())} "
+        f"outage epochs under {result['noise_draws']} noise draws. ST-BeamsNet pools every fold x seed model; "
+        "the ensemble is the mean forecast of all of them; the INS/DVL KF and ST-BeamsNet + MA pool every "
+        "configured run's, each with the constants and weights that run fitted.",
+        "",
+        f"**Rule: {RULE}.** `make holdout` after `make repro`.",
+        "",
+        "| method | the folds that shaped the configuration: RMSE [m/s] | vs MA [%] "
+        "| missions no choice has seen: RMSE [m/s] | vs MA [%] | mean over missions [%] (95 % t interval) "
+        "| better than MA | sign-flip p |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for m, v in methods.items():
+        f, across = folds.get(m), v.get("across_missions")
+        cells = [method_label(m), f"{f['rmse']:.4f}" if f else "n/a", _pct(f["vs_ma_pct"]) if f else "n/a"]
+        cells += [f"{v['rmse']:.4f}", _pct(v["vs_ma_pct"])]
+        if across:
+            low, high = across["t_ci"]
+            cells += [f"{_pct(across['mean_pct'])} ({_pct(low)} .. {_pct(high)})"]
+            cells += [f"{across['better']} of {across['missions']}", f"{across['sign_flip_p']:.3f}"]
+        else:
+            cells += ["", "", ""]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Speed RMSE [m/s] per mission:", "", "| method | " + " | ".join(missions) + " |"]
+    lines.append("|---|" + "---:|" * len(missions))
+    for m, v in methods.items():
+        lines.append(f"| {method_label(m)} | " + " | ".join(f"{v['missions'][n]['rmse']:.4f}" for n in missions) + " |")
+    if "horizon" in result:
+        lines += horizon_markdown(result["horizon"])
+    return "\n".join(lines) + "\n"
+
+
+def horizon_markdown(horizon: dict) -> list[str]:
+    """Return the hold-out report's long-outage section: speed RMSE at some steps, on the folds and on the hold-out,
+    and the hold-out's horizontal position error at the last step."""
+    steps, folds = horizon["steps"], horizon["folds"] or {}
+    shown = [s for s in dict.fromkeys([1, 10, 30, steps[-1]]) if s in steps]
+    at = [steps.index(s) for s in shown]
+    methods = [m for m in horizon["methods"] if m != ORACLE] + [ORACLE]
+    lines = [
+        "",
+        f"## Long outages of {steps[-1]} s",
+        "",
+        f"{horizon['outages']} outages of {steps[-1]} epochs, cut as the train stage cuts a test mission's and "
+        "forecast recursively by every method; the folds' figures are the evaluate stage's (horizon.json). Speed "
+        "RMSE [m/s] after each elapsed step, and the hold-out's RMS horizontal position error in the navigation "
+        "frame after the last, from the speed forecasts alone (no filter).",
+        "",
+        "| method | "
+        + " | ".join(f"folds at {s} s" for s in shown)
+        + " | "
+        + " | ".join(f"hold-out at {s} s" for s in shown)
+        + f" | hold-out position at {steps[-1]} s [m] |",
+        "|---|" + "---:|" * (2 * len(shown) + 1),
+    ]
+    for m in methods:
+        v, f = horizon["methods"][m], folds.get(m)
+        cells = [f"{f[i]:.3f}" if f and i < len(f) else "n/a" for i in at] + [f"{v['rmse'][i]:.3f}" for i in at]
+        lines.append(f"| {method_label(m)} | " + " | ".join(cells) + f" | {v['position_rms_m'][-1]:.1f} |")
+    return lines
