@@ -34,10 +34,10 @@ repro: setup
 holdout: setup
 	$(BIN)/python -m pipeline.holdout
 
-# Two pytest-xdist workers, a test file each at a time (a module's fixtures are built once), the longest files
-# first (tests/conftest.py); the tests that race processes on purpose run afterwards, alone.
+# Two pytest-xdist workers, a test file each at a time (a module's fixtures are built once); the
+# tests that race processes on purpose run afterwards, alone.
 test: setup
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder -m "not serial"
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not serial"
 	$(BIN)/python -m pytest -q -m serial
 
 # ruff's lint and format check, configured in pyproject.toml.

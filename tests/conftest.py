@@ -21,29 +21,6 @@ import pytest
 from tiny_project import free_port
 
 INSTALL = "apt-get install -y postgresql (Debian; .ci/run does it)"
-# The longest test files, longest first (pytest --durations=0): `make test` hands the two xdist workers whole files
-# in this order (--dist loadfile --no-loadscope-reorder), so that no long file starts last and the workers end
-# together. A file not named here keeps its place after them.
-LONGEST_FIRST = (
-    "test_pipeline.py",
-    "test_dropout.py",
-    "test_launchers.py",
-    "tuning/test_tuning.py",
-    "test_tracking_server.py",
-    "test_bad_config.py",
-    "data/test_validity.py",
-    "data/test_calibrate.py",
-    "model/test_export.py",
-    "model/test_training.py",
-)
-
-
-def pytest_collection_modifyitems(items):
-    def rank(item) -> int:
-        path = item.path.relative_to(Path(__file__).parent).as_posix()
-        return LONGEST_FIRST.index(path) if path in LONGEST_FIRST else len(LONGEST_FIRST)
-
-    items.sort(key=rank)  # stable: within a file, and among the files not named, the collection's order
 
 
 def _server_bin() -> Path | None:
