@@ -64,7 +64,7 @@ def main(cfg) -> None:
             f"train.fold: {train.fold} is not in split.test_missions ({', '.join(cfg.split.test_missions)}) nor 'all'"
         )
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
-    # Lightning's import (about 6 s) after every check: a bad key fails in a second or two.
+    # Lightning's import, most of the start-up, after every check: a bad key fails without paying it.
     from stbeamsnet.evaluation.entries import Entry, run_entries
     from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, Tracking
 

@@ -44,7 +44,7 @@ def main(cfg) -> None:
         results.check_inputs(paths, fold.name)
     storage = open_storage(tune.storage, paths.study, tune.heartbeat_s)
     tracking.check_reachable(tracking.tracking_uri(cfg.mlflow.tracking_uri))
-    from stbeamsnet.tuning import trials  # Lightning's import (about 6 s) after the checks above
+    from stbeamsnet.tuning import trials  # Lightning's import, most of the start-up, after the checks above
 
     samples = load(Path(cfg.paths.dataset) / "samples.npz")
     imu_len = train.imu_intervals * cfg.ingest.window
