@@ -332,10 +332,11 @@ def run_holdout(
     commit: str,
     threads: int | None = None,
     progress: bool = False,
-    max_s: int | None = None,
+    *,
+    max_s: int,
 ) -> dict:
     """Return the hold-out's scores after writing holdout.dir, holdout.out_json and holdout.out_md; `threads`: torch's
-    (None: as it is); `max_s`: the long outages' length (horizon.max_s), None for the one-epoch case alone."""
+    (None: as it is); `max_s`: the long outages' length (horizon.max_s)."""
     check_holdout(cfg, dev.seed)
     axes = development_axes(dev.dataset_dir, dataset, outage, dev.seed, ingest_cfg.window)
     models = trained_models(dev)
@@ -368,11 +369,9 @@ def run_holdout(
         fits,
     )
     methods = score(test, forecasts, resamples, np.random.default_rng([cfg.seed, 3]))
-    horizon = None
-    if max_s is not None:
-        named = [(m, module) for (m, _, _), module in zip(models, modules)]
-        horizon = horizon_scores(horizon_all(samples, named, dataset.noise, draws, cfg.seed, max_s, fits, progress))
-        horizon["folds"] = fold_horizon(dev.horizon_metrics)  # for comparison only
+    named = [(m, module) for (m, _, _), module in zip(models, modules)]
+    horizon = horizon_scores(horizon_all(samples, named, dataset.noise, draws, cfg.seed, max_s, fits, progress))
+    horizon["folds"] = fold_horizon(dev.horizon_metrics)  # for comparison only
     result = {
         "rule": RULE,
         "seed": cfg.seed,
@@ -384,9 +383,8 @@ def run_holdout(
         "models_sha256": digest,
         "methods": methods,
         "folds": fold_figures(dev.metrics),  # the folds that shaped the configuration, for comparison only
+        "horizon": horizon,
     }
-    if horizon is not None:
-        result["horizon"] = horizon
     write_json(out_json, result)
     with atomic_file(Path(cfg.out_md)) as f:
         f.write(markdown(result))

@@ -55,8 +55,7 @@ def markdown(result: dict) -> str:
     lines.append("|---|" + "---:|" * len(missions))
     for m, v in methods.items():
         lines.append(f"| {method_label(m)} | " + " | ".join(f"{v['missions'][n]['rmse']:.4f}" for n in missions) + " |")
-    if "horizon" in result:
-        lines += horizon_markdown(result["horizon"])
+    lines += horizon_markdown(result["horizon"])
     return "\n".join(lines) + "\n"
 
 
