@@ -247,12 +247,24 @@ REAL = ROOT.parent / "shared" / "data" / "snapir-akit"
 ENTRY = "train"
 
 
-def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, tmp_path):
-    # The one fold and seed the test watches (and the paper setup's run): a run depends on its own fold and seed
-    # alone, so it ends as the whole tiny project's does. Interrupted twice: Ctrl-C (SIGINT), then, once it has
-    # resumed and written a checkpoint of its own, SIGKILL, which leaves no chance to clean up.
-    project = make_project(tmp_path, ["profile=tiny", "split.test_missions=[Trajectory1]", "train.seeds=[42]"])
+@pytest.fixture(scope="module")
+def one_fold(tmp_path_factory):
+    """A project of the one fold and seed the interruption tests watch (and the paper setup's run), its data made.
+
+    A run depends on its own fold and seed alone, so it ends as the whole tiny project's does. The interrupted
+    training (first in this file) trains the fold; the killed tune stage's test takes it as it is, or trains it
+    when it runs alone.
+    """
+    overrides = ["profile=tiny", "split.test_missions=[Trajectory1]", "train.seeds=[42]", "tune.n_trials=4"]
+    project = make_project(tmp_path_factory.mktemp("one_fold"), overrides)
     dvc(project, "repro", "split")
+    return project
+
+
+def test_interrupted_training_leaves_nothing_done_and_finishes_the_same(tiny, one_fold, tmp_path):
+    # Interrupted twice: Ctrl-C (SIGINT), then, once it has resumed and written a checkpoint of its own, SIGKILL,
+    # which leaves no chance to clean up.
+    project = one_fold
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     ckpt = project / "models" / "Trajectory1" / "seed42" / "last.ckpt"
     done = [Path("reports/fold_metrics/Trajectory1/seed42.json"), Path("reports/forecasts/Trajectory1/seed42.csv")]
@@ -334,13 +346,11 @@ def trial_states(db: Path) -> dict[int, str]:
     return {n: "DRAWING" if state == "RUNNING" and not drawn else state for n, state, drawn in rows}
 
 
-def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(tmp_path):
+def test_killed_tune_stage_resumes_through_dvc_repro_keeping_finished_trials(one_fold):
     import optuna
 
     # The tune stage compares its fold's first configured run: that fold and seed alone are trained first.
-    project = make_project(
-        tmp_path, ["profile=tiny", "tune.n_trials=4", "split.test_missions=[Trajectory1]", "train.seeds=[42]"]
-    )
+    project = one_fold
     dvc(project, "repro", "train")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
     proc = subprocess.Popen(

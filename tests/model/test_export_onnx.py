@@ -46,6 +46,28 @@ def test_onnx_file_forecasts_as_the_module_at_any_batch_size(exported):
         np.testing.assert_allclose(OnnxForecast(path, level=level)(IMU, DVL), out, rtol=0, atol=1e-5)
 
 
+def test_the_attention_reads_no_shape_at_run_time(tmp_path):
+    """Each attention block's heads are split and merged by Reshapes to constant shapes: a model with more blocks has
+    more nodes but no more Shape nodes, and forecasts as its module at batch sizes other than the traced one's."""
+    stats = {**STATS, "imu_mean": STATS["imu_mean"] + [0.0] * 3, "imu_std": STATS["imu_std"] + [0.05] * 3}
+    shapes, nodes = [], []
+    for b in (1, 3):
+        torch.manual_seed(0)
+        model = asdict(ModelConfig(gamma=1, D=8, h=2, ffe=16, b=b, k=1, integrals=False, rotation=False))
+        module = ForecastModule(model, stats, imu_len=10, dvl_len=3).eval()
+        graph = onnx.load(str(export_onnx(module, tmp_path / f"b{b}.onnx"))).graph
+        shapes.append(sum(n.op_type == "Shape" for n in graph.node))
+        nodes.append(len(graph.node))
+        for batch in (1, 7):
+            np.testing.assert_allclose(
+                OnnxForecast(tmp_path / f"b{b}.onnx")(IMU[:batch], DVL[:batch]),
+                forecast(module, IMU[:batch], DVL[:batch]),
+                rtol=0,
+                atol=1e-5,
+            )
+    assert nodes[1] > nodes[0] and shapes[1] == shapes[0], (nodes, shapes)
+
+
 def test_onnx_file_holds_its_metadata_and_declares_its_inputs(exported):
     _, path, _ = exported
     runtime = OnnxForecast(path)

@@ -4,6 +4,7 @@ SQLite, the journal file and PostgreSQL, no leakage."""
 import hashlib
 import json
 import math
+import multiprocessing
 import os
 import shutil
 import signal
@@ -118,26 +119,39 @@ def worker_main(args: str) -> None:
     run_trials(study, objective, tune, track, wait=a["wait"])
 
 
-def start_worker(folder: Path, **args) -> subprocess.Popen:
-    env = {
-        **os.environ,
-        "PYTHONPATH": os.pathsep.join(
-            [str(ROOT / "tests" / "tuning"), str(ROOT / "tests"), os.environ.get("PYTHONPATH", "")]
-        ),
-    }
-    return subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import sys, test_tuning; test_tuning.worker_main(sys.argv[1])",
-            json.dumps({"dir": str(folder), **args}),
-        ],
-        cwd=folder,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+# The workers fork from one server process that has imported the project's tuning modules (torch, Lightning,
+# Optuna, MLflow) once: each is a process of its own, killed, stopped and timed as another machine's would be,
+# without paying the 7 to 8 s of imports again; the server starts clean, holding none of the test process's
+# connections. Named by package: Python 3.11's server does not take the tests' sys.path, only each worker does.
+FORKSERVER = multiprocessing.get_context("forkserver")
+FORKSERVER.set_forkserver_preload(
+    ["stbeamsnet.tuning.trials", "stbeamsnet.tuning.runs", "stbeamsnet.tuning.storage", "stbeamsnet.data.dataset"]
+)
+
+
+def _worker(folder: str, args: str, log: str) -> None:
+    os.chdir(folder)
+    with open(log, "w") as out:  # the process's stdout and stderr, trial lines and tracebacks alike
+        os.dup2(out.fileno(), 1)
+        os.dup2(out.fileno(), 2)
+    worker_main(args)
+
+
+def start_worker(folder: Path, **args) -> multiprocessing.Process:
+    """Start a worker process running trials of the test study in `folder` (worker_main); its output goes to the
+    file `output(worker)` reads."""
+    log = folder / f"worker{len(list(folder.glob('worker*.log')))}.log"
+    log.touch()
+    worker = FORKSERVER.Process(target=_worker, args=(str(folder), json.dumps({"dir": str(folder), **args}), str(log)))
+    worker.daemon = True  # never outlives a failed test
+    worker.start()
+    worker.log = log
+    return worker
+
+
+def output(worker: multiprocessing.Process) -> str:
+    """Return what a worker has printed so far."""
+    return worker.log.read_text()
 
 
 def children(folder: Path) -> dict[int, dict]:
@@ -373,14 +387,14 @@ def test_a_killed_study_resumes_keeps_completed_trials_and_retries_the_running_o
     _, study, track = open_all(study_dir, tune, objective)
     deadline = time.monotonic() + 90
     while True:  # kill the worker in the middle of its second trial
-        assert worker.poll() is None and time.monotonic() < deadline, worker.stdout.read() if worker.poll() else ""
+        assert worker.is_alive() and time.monotonic() < deadline, output(worker)
         trials = study.get_trials()
         running = [t for t in trials if t.state == TrialState.RUNNING and len(t.intermediate_values) >= 2]
         if running and running[0].number >= 1:
             break
         time.sleep(0.05)
     os.kill(worker.pid, signal.SIGKILL)
-    worker.wait()
+    worker.join()
     before = {t.number: t for t in study.get_trials()}
     killed = running[0].number
     assert before[killed].state == TrialState.RUNNING and before[0].state == TrialState.COMPLETE
@@ -431,12 +445,12 @@ def test_three_workers_started_at_once_on_a_new_storage_survive_one_killed_insid
     ]
     deadline = time.monotonic() + 120
     while len(list(study_dir.glob("go.ready*"))) < workers:  # every worker imported, none opened the storage
-        assert time.monotonic() < deadline and all(p.poll() is None for p in procs)
+        assert time.monotonic() < deadline and all(p.is_alive() for p in procs), [output(p) for p in procs]
         time.sleep(0.05)
     Path(barrier).touch()
     store = open_storage(new_storage, study_dir / "study.db", 1)
     while True:  # kill a worker in the middle of a trial (its second epoch or later)
-        assert time.monotonic() < deadline, [p.communicate()[0][-2000:] for p in procs if p.poll() is not None]
+        assert time.monotonic() < deadline, [output(p)[-2000:] for p in procs if not p.is_alive()]
         names = optuna.get_all_study_names(store.optuna)
         trials = optuna.load_study(study_name=names[0], storage=store.optuna).get_trials() if names else []
         running = [t for t in trials if t.state == TrialState.RUNNING and len(t.intermediate_values) >= 2]
@@ -446,13 +460,13 @@ def test_three_workers_started_at_once_on_a_new_storage_survive_one_killed_insid
     killed = running[0]
     victim = next(p for p in procs if killed.user_attrs["process"].endswith(f":{p.pid}"))
     os.kill(victim.pid, signal.SIGKILL)
-    victim.wait()
+    victim.join()
     study = optuna.load_study(study_name=names[0], storage=store.optuna)
     before = {t.number: t for t in study.get_trials() if t.state.is_finished()}
     for p in procs:
         if p is not victim:
-            out, _ = p.communicate(timeout=240)
-            assert p.returncode == 0, out[-3000:]
+            p.join(240)
+            assert p.exitcode == 0, output(p)[-3000:]
 
     trials = study.get_trials()
     states = [t.state for t in trials]
@@ -506,7 +520,7 @@ def test_a_stalled_worker_whose_trial_another_process_failed_goes_on_and_the_ret
     store, study, _ = open_all(study_dir, tune, objective, storage)
     deadline = time.monotonic() + 90
     while True:  # stall the worker inside its first trial, as an overloaded machine would
-        assert worker.poll() is None and time.monotonic() < deadline, worker.stdout.read() if worker.poll() else ""
+        assert worker.is_alive() and time.monotonic() < deadline, output(worker)
         running = [t for t in study.get_trials() if t.state == TrialState.RUNNING and t.intermediate_values]
         if running:
             break
@@ -517,8 +531,9 @@ def test_a_stalled_worker_whose_trial_another_process_failed_goes_on_and_the_ret
     stalled = study.get_trials()[running[0].number]
     assert stalled.state == TrialState.FAIL and [t.state for t in study.get_trials()][-1] == TrialState.WAITING
     os.kill(worker.pid, signal.SIGCONT)
-    out, _ = worker.communicate(timeout=120)
-    assert worker.returncode == 0, out[-3000:]
+    worker.join(120)
+    out = output(worker)
+    assert worker.exitcode == 0, out[-3000:]
     assert f"tune: trial {stalled.number} was failed by another process" in out
     assert "Traceback" not in out, out[-3000:]  # neither the heartbeat thread nor the trial
     trials = study.get_trials()

@@ -36,6 +36,8 @@ class MultiHeadAttention(nn.Module):
         self.o = nn.Linear(D, D)
 
     def forward(self, x, y):
+        if torch.onnx.is_in_onnx_export():
+            return self.onnx_forward(x, y)
         B, Nx, D = x.shape
 
         def heads(t):  # (B, N, D) -> (B, h, N, D/h), a view
@@ -47,6 +49,43 @@ class MultiHeadAttention(nn.Module):
         o = F.scaled_dot_product_attention(heads(self.q(x)), heads(self.k(y)), heads(self.v(y)))
         # SDPA lays its output out as (B, Nx, h, D/h), so merging the heads copies nothing.
         return self.o(o.transpose(1, 2).reshape(B, Nx, D))  # (B, Nx, D)
+
+    def onnx_forward(self, x, y):
+        """forward as the ONNX file computes it: the same numbers, with shapes fixed at export but the batch's.
+
+        The TorchScript-based exporter turns each view of a shape read at run time into a Shape, Gather,
+        Unsqueeze and Concat chain, and SDPA's default scale into a Shape, Cast and Sqrt chain: 464 of the
+        configured model's 1048 nodes, 12 to 18 % of its forecast time at batch 1 (docs/outages.md).
+        """
+        D = self.o.in_features
+        d = D // self.h
+        q, k, v = (SplitHeads.apply(t, self.h, d).transpose(1, 2) for t in (self.q(x), self.k(y), self.v(y)))
+        o = F.scaled_dot_product_attention(q, k, v, scale=d**-0.5)  # SDPA's default, as a constant
+        return self.o(MergeHeads.apply(o.transpose(1, 2), D))  # (B, Nx, D)
+
+
+class SplitHeads(torch.autograd.Function):
+    """(B, N, D) -> (B, N, h, d), exported as one Reshape to the constant shape [0, -1, h, d] (0: the batch's)."""
+
+    @staticmethod
+    def forward(ctx, t, h: int, d: int):
+        return t.unflatten(-1, (h, d))
+
+    @staticmethod
+    def symbolic(g, t, h: int, d: int):
+        return g.op("Reshape", t, g.op("Constant", value_t=torch.tensor([0, -1, h, d])))
+
+
+class MergeHeads(torch.autograd.Function):
+    """(B, N, h, d) -> (B, N, D), exported as one Reshape to the constant shape [0, -1, D]."""
+
+    @staticmethod
+    def forward(ctx, t, D: int):
+        return t.flatten(2)
+
+    @staticmethod
+    def symbolic(g, t, D: int):
+        return g.op("Reshape", t, g.op("Constant", value_t=torch.tensor([0, -1, D])))
 
 
 class MAB(nn.Module):

@@ -21,9 +21,10 @@ LEVELS = {
     "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
     "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
 }
-# The fastest level without accuracy cost in benchmarks/export_latency.py: "extended" and "all" fuse the
-# residual additions into the layer norms (SkipLayerNormalization), slower at batch 1 on one thread
-# (1.72 ms against 1.46 for the Table 1 model).
+# No level has an accuracy cost in benchmarks/export_latency.py, and the three optimising ones are within 2 % of
+# each other on the configured model (0.85 to 0.87 ms, docs/outages.md); "extended" and "all" fuse the residual
+# additions into the layer norms (SkipLayerNormalization), slower at batch 1 for the Table 1 model when measured.
+# The least rewriting of the graph for the same speed:
 DEFAULT_LEVEL = "basic"
 
 
