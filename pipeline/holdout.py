@@ -21,7 +21,7 @@ from stbeamsnet.data.ingest import IngestConfig
 from stbeamsnet.data.simulate import SimConfig
 from stbeamsnet.errors import ConfigError, one_line_errors
 from stbeamsnet.holdout import Development, HoldoutConfig, run_holdout
-from stbeamsnet.names import label
+from stbeamsnet.names import label, track_label
 
 
 @hydra.main(config_path="..", config_name="params", version_base="1.3")
@@ -46,6 +46,7 @@ def main(cfg) -> None:
         paper_seeds=tuple(cfg.paper_setup.seeds),
         metrics=Path(cfg.paths.metrics),
         horizon_metrics=Path(cfg.paths.horizon_metrics),
+        navigation=Path(cfg.paths.navigation),
         validation_dir=Path(cfg.paths.fold_metrics),
     )
     result = run_holdout(
@@ -61,6 +62,7 @@ def main(cfg) -> None:
         threads=cfg.train.threads,
         progress=True,
         max_s=cfg.horizon.max_s,
+        outage_s=tuple(cfg.navigate.outage_s),
     )
     print(f"holdout: {', '.join(result['missions'])} of holdout.seed={holdout.seed}, never seen by a choice")
     for method, m in result["methods"].items():
@@ -73,6 +75,10 @@ def main(cfg) -> None:
     last = horizon["steps"][-1]
     for method, m in horizon["methods"].items():
         print(f"holdout: {label(method):26s} {horizon['outages']} outages, at {last} s rmse {m['rmse'][-1]:.3f} m/s")
+    nav = result["navigation"]
+    longest = str(nav["outage_s"][-1])
+    for track, m in nav["tracks"].items():
+        print(f"holdout: {track_label(track):32s} EKF horizontal error after {longest} s {m[longest]['final_m']:.1f} m")
     print(f"holdout: wrote {holdout.out_json} and {holdout.out_md}")
 
 

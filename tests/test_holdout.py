@@ -32,12 +32,16 @@ from stbeamsnet.holdout import (
     check_holdout,
     checkpoint,
     development_axes,
+    fitted_beside,
+    horizon_all,
     run_holdout,
     trained_models,
 )
+from stbeamsnet.io import write_json
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.settings import TrainConfig
 from stbeamsnet.model.training import fit, forecast, load_module
+from stbeamsnet.navigation.outages import NavigateConfig, navigation
 from stbeamsnet.recursion import recursive_forecast
 from stbeamsnet.reporting.holdout import RULE, TITLE, markdown
 
@@ -49,11 +53,13 @@ DATASET, OUTAGE, INGEST = DatasetConfig(), OutageConfig(), IngestConfig()
 FOLDS = ("Trajectory1", "Trajectory2")
 DRAWS = 2
 MAX_S = 10  # the long outages' length: 6 of them in an 80 s mission
+OUTAGE_S = (5, 10)  # the lengths navigated
 QUICK = dict(target="residual", max_epochs=1, patience=1, batch_size=64, fresh_noise=False, threads=1)
 QUICK.update(ema_decay=0.0, rollout=0.0, val_draws=1, schedule="constant", optimizer="adam", weight_decay=0.0)
 # (setup, seed, model, train): a configured model seeing one DVL interval of IMU, the paper's two
 KF = KalmanFilter((0.002,) * 3, (0.001,) * 3, (0.0001,) * 3, (1.0, 1.0, 1.0), 0.01, 100)  # a run's fitted filter
 W = [[0.25, 0.5, 0.75]]  # ST-BeamsNet + MA's weights of the network at step 1, per axis
+SCALES = {"st_beamsnet": [[4.0, 4.0, 9.0]], "ma": [[2.0, 2.0, 2.0]]}  # the variance scales, at step 1 and on
 SETUPS = [
     ("configured", 42, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False), 1),
     ("paper", 7, ModelConfig(gamma=20, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True), 2),
@@ -79,7 +85,7 @@ def dev(tmp_path_factory):
             if setup == "configured":  # what the train stage fits beside a configured run, as it writes it
                 scores = root / "fold_metrics" / fold / f"seed{seed}.validation.json"
                 scores.parent.mkdir(parents=True)
-                scores.write_text(json.dumps({"kf": KF.as_dict(), "combination_weights": W}))
+                scores.write_text(json.dumps({"kf": KF.as_dict(), "combination_weights": W, "variance_scales": SCALES}))
     return root, Development(
         seed=42,
         dataset_dir=root / "dataset",
@@ -103,7 +109,17 @@ def holdout_cfg(folder: Path, seed: int = 1042) -> HoldoutConfig:
 
 def score(cfg: HoldoutConfig, dev: Development) -> dict:
     return run_holdout(
-        cfg, dev, SIM, INGEST, DATASET, OUTAGE, draws=DRAWS, resamples=100, commit="abc1234", max_s=MAX_S
+        cfg,
+        dev,
+        SIM,
+        INGEST,
+        DATASET,
+        OUTAGE,
+        draws=DRAWS,
+        resamples=100,
+        commit="abc1234",
+        max_s=MAX_S,
+        outage_s=OUTAGE_S,
     )
 
 
@@ -251,6 +267,43 @@ def test_the_long_outages_are_every_method_recursively_through_the_holdouts_outa
     assert last["oracle"] < min(v for m, v in last.items() if m != "oracle")
 
 
+def test_the_holdout_navigates_each_configured_runs_outages_as_the_navigate_stage_does(dev, scored, tmp_path):
+    _, development = dev
+    cfg, result = scored
+    samples = load(Path(cfg.dir) / "dataset" / "samples.npz")
+    models = trained_models(development)
+    named = [(m, load_module(path)) for m, _, path in models]
+    _, runs = horizon_all(samples, named, DATASET.noise, DRAWS, cfg.seed, MAX_S, fitted_beside(development, models))
+    assert len(runs) == len(FOLDS)  # the configured runs: one seed per fold
+    # Each run's table per mission, laid out as the train stage writes a test mission's, through the navigate stage.
+    folds = []
+    for i, (table, kf) in enumerate(runs):
+        for mission, rows in table.groupby("mission", sort=False):
+            folds.append(f"run{i}_{mission}")
+            (tmp_path / "horizon" / folds[-1]).mkdir(parents=True)
+            rows.to_csv(tmp_path / "horizon" / folds[-1] / "seed42.csv", index=False)
+            write_json(tmp_path / "validation" / folds[-1] / "seed42.validation.json", {"kf": kf.as_dict()})
+    stage = navigation(
+        tmp_path / "horizon",
+        tmp_path / "validation",
+        Path(cfg.dir) / "ingested",
+        samples,
+        folds,
+        [42],
+        [],
+        NavigateConfig(OUTAGE_S),
+    )
+    tracks = result["navigation"]["tracks"]
+    assert list(tracks) == list(stage["tracks"]) == ["st_beamsnet", "st_beamsnet_ma", "ma", "ins", "dvl"]
+    for track, v in tracks.items():
+        for L in map(str, OUTAGE_S):
+            for key in ("final_m", "rms_m", "final_pct", "velocity_rmse_mps", "nees"):
+                assert v[L][key] == pytest.approx(stage["tracks"][track][L][key], rel=1e-9), (track, L, key)
+            assert v[L]["outages"] == 12 * DRAWS * len(FOLDS)  # every outage, draw and run
+    assert tracks["dvl"]["10"]["final_m"] < 0.2 * tracks["ins"]["10"]["final_m"]  # the true DVL's floor
+    assert result["navigation"]["folds"] is None  # no navigate stage ran beside this development side
+
+
 def test_a_missing_model_is_named_in_one_line(dev):
     _, development = dev
     missing = checkpoint(development.models_dir, "Trajectory1", 43)
@@ -293,7 +346,7 @@ def test_the_report_separates_the_folds_from_the_missions_no_choice_has_seen(sco
     assert f"| ST-BeamsNet | 0.0500 | +12.5 | {ours['rmse']:.4f} | {ours['vs_ma_pct']:+.1f} |" in text
     assert "the folds that shaped the configuration" in text and "missions no choice has seen" in text
     ma = result["horizon"]["methods"]["ma"]["rmse"]
-    assert f"## Long outages of {MAX_S} s" in text
+    assert f"## Long outages of {MAX_S} s" in text and "## Navigating through the outages" in text
     assert f"| MA | n/a | n/a | {ma[0]:.3f} | {ma[-1]:.3f} |" in text  # at 1 and 10 s; no folds' horizon.json given
 
 

@@ -38,6 +38,7 @@ from stbeamsnet.data.split import newest_imu
 from stbeamsnet.errors import ConfigError, InputError
 from stbeamsnet.evaluation.baselines import BASELINES
 from stbeamsnet.evaluation.combination import combine
+from stbeamsnet.evaluation.coverage import calibrate
 from stbeamsnet.evaluation.forecasts import horizon_table, network, noise_draws
 from stbeamsnet.evaluation.horizon import horizon_metrics, oracle
 from stbeamsnet.evaluation.kalman import KalmanFilter
@@ -52,10 +53,19 @@ from stbeamsnet.names import (
     MODEL,
     ORACLE,
     PAPER,
+    SEEDED,
     columns,
     methods_of,
     run_name,
     std_columns,
+)
+from stbeamsnet.navigation.outages import (
+    NavigateConfig,
+    add_tracks,
+    check_navigate,
+    gt_track,
+    mission_tracks,
+    pooled_scores,
 )
 from stbeamsnet.recursion import outage_steps, recursive_forecast
 from stbeamsnet.reporting.holdout import RULE, markdown
@@ -84,6 +94,7 @@ class Development:
     paper_seeds: tuple[int, ...] = ()
     metrics: Path | None = None  # the evaluate stage's metrics.json: the folds' own figures, shown beside
     horizon_metrics: Path | None = None  # its horizon.json: the folds' long-outage figures, shown beside
+    navigation: Path | None = None  # the navigate stage's navigation.json: the folds' EKF figures, shown beside
     validation_dir: Path | None = None  # fold_metrics: <fold>/seed<s>.validation.json, the kf and combination fits
 
 
@@ -233,22 +244,26 @@ def horizon_all(
     max_s: int,
     fits=None,
     progress: bool = False,
-) -> dict[str, pd.DataFrame]:
+) -> tuple[dict[str, pd.DataFrame], list[tuple[pd.DataFrame, KalmanFilter]]]:
     """Return {method: its long-outage table}: the outages of max_s epochs of every hold-out mission (cut as the
     train stage cuts a test mission's), forecast recursively under `draws` noise draws of `seed`. A network's models
     follow one another (a `seed` column numbers the models); the ensemble is the mean of the configured models'
     forecasts at every step, each fed back its own; the baselines and the oracle come once; with `fits`
-    (fitted_beside's, per module) each configured run's Kalman filter and ST-BeamsNet + MA come with what it fitted."""
+    (fitted_beside's, per module) each configured run's Kalman filter and ST-BeamsNet + MA come with what it fitted.
+    Beside it, each configured run's whole table and filter: every method's forecast with its standard deviation
+    calibrated on the run's validation missions, as the train stage writes a test mission's (navigation_scores)."""
     from tqdm import tqdm
 
     tables: dict[str, list[pd.DataFrame]] = {}
+    whole: list[tuple[pd.DataFrame, KalmanFilter]] = []
     runs = tqdm(list(zip(modules, fits or [None] * len(modules))), desc="holdout: long outages", disable=not progress)
     for i, ((method, module), scores) in enumerate(runs):
         long = newest_imu(samples, module.hparams.imu_len)
         kf = KalmanFilter.from_dict(scores["kf"]) if scores is not None else None
         table = horizon_table(module, long, max_s, noise, draws, seed, method, kf)
         if scores is not None:
-            table = combine(table, scores["combination_weights"])
+            table = calibrate(combine(table, scores["combination_weights"]), scores["variance_scales"])
+            whole.append((table, kf))
         kept = [method, COMBINED, KF] if scores is not None else [method]
         if not tables:  # what no model changes: the baselines' and the oracle's forecasts, from the first model's
             kept += [*BASELINES, ORACLE]
@@ -258,7 +273,30 @@ def horizon_all(
     mean = np.mean([t[columns(MODEL)].to_numpy() for t in nets], axis=0)
     ensemble = nets[0].drop(columns=columns(MODEL)).assign(**dict(zip(columns(ENSEMBLE), mean.T)))
     order = [MODEL, ENSEMBLE, *(m for m in tables if m != MODEL)]
-    return {m: ensemble if m == ENSEMBLE else pd.concat(tables[m], ignore_index=True) for m in order}
+    return {m: ensemble if m == ENSEMBLE else pd.concat(tables[m], ignore_index=True) for m in order}, whole
+
+
+def navigation_scores(
+    runs: list[tuple[pd.DataFrame, KalmanFilter]], samples: dict, ingested_dir: Path, outage_s: tuple[int, ...]
+) -> dict:
+    """Return the navigate stage's scores (navigation/outages.py) of the hold-out's long outages: every configured
+    run's EKF through every outage of every mission, unaided, aided by each method with its standard deviation and
+    by the true DVL, against the GT position; every track pools all the runs, each with the filter it fitted."""
+    pooled: dict[str, list[dict]] = {}
+    for table, kf in runs:
+        methods = [*(m for m in SEEDED[MODEL] if set(std_columns(m)) <= set(table.columns)), MA]
+        for mission, rows in table.groupby("mission", sort=False):
+            t_s, lla, _ = gt_track(Path(ingested_dir) / f"{mission}.parquet")
+            out, truth = mission_tracks(rows.reset_index(drop=True), samples, (t_s, lla), kf, methods)
+            add_tracks(pooled, out, truth)
+    return pooled_scores(pooled, outage_s)
+
+
+def fold_navigation(navigation_path: Path | None) -> dict | None:
+    """Return the navigate stage's track scores (navigation.json) of the folds, None without it."""
+    if navigation_path is None or not Path(navigation_path).is_file():
+        return None
+    return read_json(navigation_path)["tracks"]
 
 
 def horizon_scores(tables: dict[str, pd.DataFrame]) -> dict:
@@ -334,10 +372,13 @@ def run_holdout(
     progress: bool = False,
     *,
     max_s: int,
+    outage_s: tuple[int, ...],
 ) -> dict:
     """Return the hold-out's scores after writing holdout.dir, holdout.out_json and holdout.out_md; `threads`: torch's
-    (None: as it is); `max_s`: the long outages' length (horizon.max_s)."""
+    (None: as it is); `max_s`: the long outages' length (horizon.max_s); `outage_s`: the outage lengths navigated
+    (navigate.outage_s)."""
     check_holdout(cfg, dev.seed)
+    check_navigate(NavigateConfig(outage_s), max_s)
     axes = development_axes(dev.dataset_dir, dataset, outage, dev.seed, ingest_cfg.window)
     models = trained_models(dev)
     import torch
@@ -370,8 +411,11 @@ def run_holdout(
     )
     methods = score(test, forecasts, resamples, np.random.default_rng([cfg.seed, 3]))
     named = [(m, module) for (m, _, _), module in zip(models, modules)]
-    horizon = horizon_scores(horizon_all(samples, named, dataset.noise, draws, cfg.seed, max_s, fits, progress))
+    tables, runs = horizon_all(samples, named, dataset.noise, draws, cfg.seed, max_s, fits, progress)
+    horizon = horizon_scores(tables)
     horizon["folds"] = fold_horizon(dev.horizon_metrics)  # for comparison only
+    navigation = navigation_scores(runs, samples, Path(cfg.dir) / "ingested", outage_s)
+    navigation["folds"] = fold_navigation(dev.navigation)  # for comparison only
     result = {
         "rule": RULE,
         "seed": cfg.seed,
@@ -384,6 +428,7 @@ def run_holdout(
         "methods": methods,
         "folds": fold_figures(dev.metrics),  # the folds that shaped the configuration, for comparison only
         "horizon": horizon,
+        "navigation": navigation,
     }
     write_json(out_json, result)
     with atomic_file(Path(cfg.out_md)) as f:

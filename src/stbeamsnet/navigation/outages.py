@@ -243,16 +243,28 @@ def navigation(
                 out = {m: out[m] for m in seeded}
             elif plan is None:
                 plan = plan_view(out, truth, fold)
-            for track, values in out.items():
-                pooled.setdefault(track, []).append({**values, "distance": travelled(truth)})
+            add_tracks(pooled, out, truth)
+    return {
+        **pooled_scores(pooled, cfg.outage_s),
+        "plan": plan,
+        "gt_position_swapped": swapped,  # missions whose GT latitude and longitude were labelled the other way
+    }
+
+
+def add_tracks(pooled: dict[str, list[dict]], out: dict, truth: np.ndarray) -> None:
+    """Append one table's tracks (`tracks`) and the distance travelled along their outages to `pooled`."""
+    for track, values in out.items():
+        pooled.setdefault(track, []).append({**values, "distance": travelled(truth)})
+
+
+def pooled_scores(pooled: dict[str, list[dict]], outage_s: tuple[int, ...]) -> dict:
+    """Return the outage lengths, the steps and every track's `track_scores` over all its outages, in report order."""
     merged = {t: {k: np.concatenate([v[k] for v in parts]) for k in parts[0]} for t, parts in pooled.items()}
     order = [m for m in (MODEL, COMBINED, PAPER, MA, INS, DVL) if m in merged]
     return {
-        "outage_s": list(cfg.outage_s),
+        "outage_s": list(outage_s),
         "steps": list(range(1, merged[INS]["error"].shape[1] + 1)),
-        "tracks": {t: track_scores(merged[t], cfg.outage_s) for t in order},
-        "plan": plan,
-        "gt_position_swapped": swapped,  # missions whose GT latitude and longitude were labelled the other way
+        "tracks": {t: track_scores(merged[t], outage_s) for t in order},
     }
 
 

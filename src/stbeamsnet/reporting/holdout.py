@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from stbeamsnet.data.levelling import label
-from stbeamsnet.names import ORACLE
+from stbeamsnet.names import ORACLE, track_label
 from stbeamsnet.names import label as method_label
 
 TITLE = "Missions no choice has seen"
@@ -56,6 +56,7 @@ def markdown(result: dict) -> str:
     for m, v in methods.items():
         lines.append(f"| {method_label(m)} | " + " | ".join(f"{v['missions'][n]['rmse']:.4f}" for n in missions) + " |")
     lines += horizon_markdown(result["horizon"])
+    lines += navigation_markdown(result["navigation"])
     return "\n".join(lines) + "\n"
 
 
@@ -86,4 +87,38 @@ def horizon_markdown(horizon: dict) -> list[str]:
         v, f = horizon["methods"][m], folds.get(m)
         cells = [f"{f[i]:.3f}" if f and i < len(f) else "n/a" for i in at] + [f"{v['rmse'][i]:.3f}" for i in at]
         lines.append(f"| {method_label(m)} | " + " | ".join(cells) + f" | {v['position_rms_m'][-1]:.1f} |")
+    return lines
+
+
+def navigation_markdown(navigation: dict) -> list[str]:
+    """Return the hold-out report's navigation section: each EKF track's final horizontal position error after each
+    outage length, on the folds and on the hold-out, and the hold-out's share of the distance and NEES."""
+    lengths, folds = [str(L) for L in navigation["outage_s"]], navigation["folds"] or {}
+    last = lengths[-1]
+    tracks = navigation["tracks"]
+    first = next(iter(tracks.values()))[last]
+    low, high = first["nees_bounds"]
+    lines = [
+        "",
+        "## Navigating through the outages",
+        "",
+        f"The navigate stage's EKF (docs/navigation.md) through the first {', '.join(lengths)} s of the same outages, "
+        f"started where the last DVL epoch left it: {first['outages']} outages x draws x configured runs, each run "
+        "with the Kalman filter it fitted, aided by each method's velocity and calibrated standard deviation. The "
+        "folds' figures are the navigate stage's (navigation.json). Final horizontal position error [m] (RMS over "
+        f"the outages); the hold-out's in % of the distance travelled and its mean NEES after {last} s (95 % "
+        f"bounds {low:.2f} .. {high:.2f}).",
+        "",
+        "| track | "
+        + " | ".join(f"folds after {L} s" for L in lengths)
+        + " | "
+        + " | ".join(f"hold-out after {L} s" for L in lengths)
+        + f" | hold-out after {last} s [% of distance] | hold-out NEES after {last} s |",
+        "|---|" + "---:|" * (2 * len(lengths) + 2),
+    ]
+    for t, v in tracks.items():
+        f = folds.get(t)
+        cells = [f"{f[L]['final_m']:.2f}" if f and L in f else "n/a" for L in lengths]
+        cells += [f"{v[L]['final_m']:.2f}" for L in lengths] + [f"{v[last]['final_pct']:.1f}", f"{v[last]['nees']:.1f}"]
+        lines.append(f"| {track_label(t)} | " + " | ".join(cells) + " |")
     return lines
