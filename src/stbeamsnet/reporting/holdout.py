@@ -60,6 +60,12 @@ def markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def side_by_side(first: str, word: str, times: list, extra: list[str]) -> list[str]:
+    """Return the header and rule of a table: the folds' figures at `times` [s], the hold-out's, then `extra`."""
+    names = [f"folds {word} {t} s" for t in times] + [f"hold-out {word} {t} s" for t in times] + extra
+    return [f"| {first} | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+
+
 def horizon_markdown(horizon: dict) -> list[str]:
     """Return the hold-out report's long-outage section: speed RMSE at some steps, on the folds and on the hold-out,
     and the hold-out's horizontal position error at the last step."""
@@ -76,12 +82,7 @@ def horizon_markdown(horizon: dict) -> list[str]:
         "RMSE [m/s] after each elapsed step, and the hold-out's RMS horizontal position error in the navigation "
         "frame after the last, from the speed forecasts alone (no filter).",
         "",
-        "| method | "
-        + " | ".join(f"folds at {s} s" for s in shown)
-        + " | "
-        + " | ".join(f"hold-out at {s} s" for s in shown)
-        + f" | hold-out position at {steps[-1]} s [m] |",
-        "|---|" + "---:|" * (2 * len(shown) + 1),
+        *side_by_side("method", "at", shown, [f"hold-out position at {steps[-1]} s [m]"]),
     ]
     for m in methods:
         v, f = horizon["methods"][m], folds.get(m)
@@ -103,18 +104,16 @@ def navigation_markdown(navigation: dict) -> list[str]:
         "## Navigating through the outages",
         "",
         f"The navigate stage's EKF (docs/navigation.md) through the first {', '.join(lengths)} s of the same outages, "
-        f"started where the last DVL epoch left it: {first['outages']} outages x draws x configured runs, each run "
-        "with the Kalman filter it fitted, aided by each method's velocity and calibrated standard deviation. The "
+        f"started where the last DVL epoch left it: {first['outages']} tracks per row (outages x noise draws x "
+        "configured runs), each run with the Kalman filter it fitted, aided by each method's velocity and calibrated "
+        "standard deviation. The "
         "folds' figures are the navigate stage's (navigation.json). Final horizontal position error [m] (RMS over "
         f"the outages); the hold-out's in % of the distance travelled and its mean NEES after {last} s (95 % "
         f"bounds {low:.2f} .. {high:.2f}).",
         "",
-        "| track | "
-        + " | ".join(f"folds after {L} s" for L in lengths)
-        + " | "
-        + " | ".join(f"hold-out after {L} s" for L in lengths)
-        + f" | hold-out after {last} s [% of distance] | hold-out NEES after {last} s |",
-        "|---|" + "---:|" * (2 * len(lengths) + 2),
+        *side_by_side(
+            "track", "after", lengths, [f"hold-out after {last} s [% of distance]", f"hold-out NEES after {last} s"]
+        ),
     ]
     for t, v in tracks.items():
         f = folds.get(t)
