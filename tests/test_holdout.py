@@ -314,6 +314,21 @@ def test_a_missing_model_is_named_in_one_line(dev):
     )
 
 
+def test_validation_scores_without_what_the_holdout_needs_are_named_in_one_line(dev, tmp_path):
+    _, development = dev
+    models = trained_models(development)
+    for fold in FOLDS:  # what an older train stage wrote: no variance scales
+        scores = json.loads((development.validation_dir / fold / "seed42.validation.json").read_text())
+        del scores["variance_scales"]
+        write_json(tmp_path / fold / "seed42.validation.json", scores)
+    with pytest.raises(InputError) as err:
+        fitted_beside(replace(development, validation_dir=tmp_path), models)
+    assert str(err.value) == (
+        f"{tmp_path / FOLDS[0] / 'seed42.validation.json'}: no Kalman filter, combination fit or variance scales, "
+        "written by an older train stage"
+    )
+
+
 def test_the_checkpoints_are_where_the_train_stage_writes_them():
     paths = SimpleNamespace(models="m", forecasts="f", fold_metrics="fm", horizon="h")
     for setup in ("configured", "paper"):

@@ -139,8 +139,10 @@ def fitted_beside(dev: Development, models: list[tuple[str, str, Path]]) -> list
         if not path.is_file():
             raise InputError(f"{path}: missing validation scores of {name}; run `dvc repro` first")
         scores = read_json(path)
-        if "kf" not in scores or "combination_weights" not in scores:
-            raise InputError(f"{path}: no Kalman filter or combination fit, written by an older train stage")
+        if not {"kf", "combination_weights", "variance_scales"} <= set(scores):
+            raise InputError(
+                f"{path}: no Kalman filter, combination fit or variance scales, written by an older train stage"
+            )
         out.append(scores)
     return out
 
