@@ -99,6 +99,7 @@ navigate:
   - 10
   - 30
   - 60
+  max_clock_offset_s: 3.0
 split:
   test_missions:
   - Trajectory1

@@ -97,6 +97,7 @@ horizon:                  # long outages of every test mission, scored per step 
 
 navigate:                 # the vehicle's position through those outages, an EKF aided by each method (navigate stage)
   outage_s: [10, 30, 60]  # outage lengths scored: the first that many seconds of each long outage (<= horizon.max_s)
+  max_clock_offset_s: 3.0  # the GT read up to this much later or earlier than the DVL's clock (navigation/clocks.py)
 
 split:
   test_missions: [Trajectory1, Trajectory2, Trajectory3, Trajectory4, Trajectory5, Trajectory6, Trajectory7, Trajectory8, Trajectory9]

@@ -22,6 +22,7 @@ from stbeamsnet.data.simulate import SimConfig
 from stbeamsnet.errors import ConfigError, one_line_errors
 from stbeamsnet.holdout import Development, HoldoutConfig, run_holdout
 from stbeamsnet.names import label, track_label
+from stbeamsnet.navigation.outages import NavigateConfig
 
 
 @hydra.main(config_path="..", config_name="params", version_base="1.3")
@@ -48,6 +49,7 @@ def main(cfg) -> None:
         horizon_metrics=Path(cfg.paths.horizon_metrics),
         navigation=Path(cfg.paths.navigation),
         validation_dir=Path(cfg.paths.fold_metrics),
+        ingested_dir=Path(cfg.paths.ingested),
     )
     result = run_holdout(
         holdout,
@@ -62,7 +64,7 @@ def main(cfg) -> None:
         threads=cfg.train.threads,
         progress=True,
         max_s=cfg.horizon.max_s,
-        outage_s=tuple(cfg.navigate.outage_s),
+        navigate=to_dataclass(NavigateConfig, cfg.navigate, "navigate"),
     )
     print(f"holdout: {', '.join(result['missions'])} of holdout.seed={holdout.seed}, never seen by a choice")
     for method, m in result["methods"].items():

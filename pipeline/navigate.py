@@ -44,6 +44,13 @@ def main(cfg) -> None:
             "navigate: GT latitude and longitude read the other way round than labelled (the GT velocity's way) in "
             + ", ".join(out["gt_position_swapped"])
         )
+    for fold, clock in out["gt_clocks"].items():
+        misfit = clock["dvl_misfit_mps"]
+        print(
+            f"navigate: {fold}: GT attitude read {clock['attitude_s']:+.1f} s, position {clock['position_s']:+.1f} s "
+            f"from the DVL's clock (DVL misfit to the GT velocity {misfit['as_read']:.3f} m/s, "
+            f"{misfit['as_stamped']:.3f} as stamped)"
+        )
     for track, s in out["tracks"].items():
         print(
             f"navigate: {track_label(track) + ':':32s}"

@@ -119,7 +119,7 @@ def score(cfg: HoldoutConfig, dev: Development) -> dict:
         resamples=100,
         commit="abc1234",
         max_s=MAX_S,
-        outage_s=OUTAGE_S,
+        navigate=NavigateConfig(OUTAGE_S),
     )
 
 
@@ -267,32 +267,40 @@ def test_the_long_outages_are_every_method_recursively_through_the_holdouts_outa
     assert last["oracle"] < min(v for m, v in last.items() if m != "oracle")
 
 
-def test_the_holdout_navigates_each_configured_runs_outages_as_the_navigate_stage_does(dev, scored, tmp_path):
+def stage_layout(dev, scored, root: Path) -> tuple[list[tuple[pd.DataFrame, KalmanFilter]], list[str]]:
+    """Return each configured run's hold-out table and filter, and the folds under which `root` holds them per
+    mission, laid out as the train stage writes a test mission's (horizon/, validation/), for the navigate stage."""
     _, development = dev
-    cfg, result = scored
+    cfg, _ = scored
     samples = load(Path(cfg.dir) / "dataset" / "samples.npz")
     models = trained_models(development)
     named = [(m, load_module(path)) for m, _, path in models]
     _, runs = horizon_all(samples, named, DATASET.noise, DRAWS, cfg.seed, MAX_S, fitted_beside(development, models))
-    assert len(runs) == len(FOLDS)  # the configured runs: one seed per fold
-    # Each run's table per mission, laid out as the train stage writes a test mission's, through the navigate stage.
     folds = []
     for i, (table, kf) in enumerate(runs):
         for mission, rows in table.groupby("mission", sort=False):
             folds.append(f"run{i}_{mission}")
-            (tmp_path / "horizon" / folds[-1]).mkdir(parents=True)
-            rows.to_csv(tmp_path / "horizon" / folds[-1] / "seed42.csv", index=False)
-            write_json(tmp_path / "validation" / folds[-1] / "seed42.validation.json", {"kf": kf.as_dict()})
-    stage = navigation(
-        tmp_path / "horizon",
-        tmp_path / "validation",
-        Path(cfg.dir) / "ingested",
-        samples,
-        folds,
-        [42],
-        [],
-        NavigateConfig(OUTAGE_S),
+            (root / "horizon" / folds[-1]).mkdir(parents=True)
+            rows.to_csv(root / "horizon" / folds[-1] / "seed42.csv", index=False)
+            write_json(root / "validation" / folds[-1] / "seed42.validation.json", {"kf": kf.as_dict()})
+    return runs, folds
+
+
+def stage_navigation(scored, root: Path, folds: list[str], ingested: Path | None = None) -> dict:
+    """Return the navigate stage's `navigation()` of a `stage_layout`, the GT from `ingested` (the hold-out's)."""
+    cfg, _ = scored
+    samples = load(Path(cfg.dir) / "dataset" / "samples.npz")
+    ingested = ingested or Path(cfg.dir) / "ingested"
+    return navigation(
+        root / "horizon", root / "validation", ingested, samples, folds, [42], [], NavigateConfig(OUTAGE_S)
     )
+
+
+def test_the_holdout_navigates_each_configured_runs_outages_as_the_navigate_stage_does(dev, scored, tmp_path):
+    _, result = scored
+    runs, folds = stage_layout(dev, scored, tmp_path)
+    assert len(runs) == len(FOLDS)  # the configured runs: one seed per fold
+    stage = stage_navigation(scored, tmp_path, folds)
     tracks = result["navigation"]["tracks"]
     assert list(tracks) == list(stage["tracks"]) == ["st_beamsnet", "st_beamsnet_ma", "ma", "ins", "dvl"]
     for track, v in tracks.items():
@@ -302,6 +310,39 @@ def test_the_holdout_navigates_each_configured_runs_outages_as_the_navigate_stag
             assert v[L]["outages"] == 12 * DRAWS * len(FOLDS)  # every outage, draw and run
     assert tracks["dvl"]["10"]["final_m"] < 0.2 * tracks["ins"]["10"]["final_m"]  # the true DVL's floor
     assert result["navigation"]["folds"] is None  # no navigate stage ran beside this development side
+    assert result["navigation"]["gt_clock"] is None  # this development side names no ingested missions
+
+
+def late_gt(src: Path, dst: Path, attitude_s: float, position_s: float) -> None:
+    """Copy the ingested missions with their GT logged late: the attitude attitude_s, the position and the velocity
+    position_s after the vehicle's (each column interpolated at t - late, the yaw unwrapped)."""
+    dst.mkdir()
+    for path in sorted(src.glob("*.parquet")):
+        table = pd.read_parquet(path)
+        t = table["t_s"].to_numpy()
+        for late, names in ((attitude_s, ("roll", "pitch", "yaw")), (position_s, ("lat", "lon", "alt", "vn", "ve"))):
+            for name in names:
+                values = table[f"gt_{name}"].to_numpy()
+                table[f"gt_{name}"] = np.interp(t - late, t, np.unwrap(values) if name == "yaw" else values)
+        table.to_parquet(dst / path.name)
+
+
+def test_a_gt_logged_late_is_read_at_the_dvls_clock_by_the_offsets_of_the_other_missions(dev, scored, tmp_path):
+    _, folds = stage_layout(dev, scored, tmp_path)
+    cfg, _ = scored
+    as_simulated = stage_navigation(scored, tmp_path, folds)
+    late_gt(Path(cfg.dir) / "ingested", tmp_path / "late", 1.5, 0.7)
+    late = stage_navigation(scored, tmp_path, folds, tmp_path / "late")
+    for fold in folds:
+        assert as_simulated["gt_clocks"][fold]["attitude_s"] == as_simulated["gt_clocks"][fold]["position_s"] == 0
+        assert late["gt_clocks"][fold]["attitude_s"] == pytest.approx(1.5, abs=0.11), fold
+        assert late["gt_clocks"][fold]["position_s"] == pytest.approx(0.7, abs=0.11), fold
+        misfit = late["gt_clocks"][fold]["dvl_misfit_mps"]
+        assert misfit["as_read"] < 0.5 * misfit["as_stamped"]
+    # Read at the offsets, the true DVL's floor and every track come back to what they are on the GT's own clock.
+    for track, v in late["tracks"].items():
+        for L in map(str, OUTAGE_S):
+            assert v[L]["final_m"] == pytest.approx(as_simulated["tracks"][track][L]["final_m"], rel=0.2, abs=0.05)
 
 
 def test_a_missing_model_is_named_in_one_line(dev):

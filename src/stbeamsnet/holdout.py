@@ -40,10 +40,16 @@ from stbeamsnet.evaluation.baselines import BASELINES
 from stbeamsnet.evaluation.combination import combine
 from stbeamsnet.evaluation.coverage import calibrate
 from stbeamsnet.evaluation.forecasts import horizon_table, network, noise_draws
-from stbeamsnet.evaluation.horizon import horizon_metrics, oracle
+from stbeamsnet.evaluation.horizon import oracle
 from stbeamsnet.evaluation.kalman import KalmanFilter
-from stbeamsnet.evaluation.metrics import speed_metrics
-from stbeamsnet.evaluation.missions import across_missions
+from stbeamsnet.holdout_scores import (
+    fold_figures,
+    fold_horizon,
+    fold_navigation,
+    horizon_scores,
+    navigation_scores,
+    score,
+)
 from stbeamsnet.io import atomic_dir, atomic_file, read_json, write_json
 from stbeamsnet.names import (
     COMBINED,
@@ -53,19 +59,17 @@ from stbeamsnet.names import (
     MODEL,
     ORACLE,
     PAPER,
-    SEEDED,
     columns,
     methods_of,
     run_name,
     std_columns,
 )
 from stbeamsnet.navigation.outages import (
+    AS_STAMPED,
     NavigateConfig,
-    add_tracks,
     check_navigate,
-    gt_track,
-    mission_tracks,
-    pooled_scores,
+    fold_offsets,
+    offsets_without,
 )
 from stbeamsnet.recursion import outage_steps, recursive_forecast
 from stbeamsnet.reporting.holdout import RULE, markdown
@@ -96,6 +100,7 @@ class Development:
     horizon_metrics: Path | None = None  # its horizon.json: the folds' long-outage figures, shown beside
     navigation: Path | None = None  # the navigate stage's navigation.json: the folds' EKF figures, shown beside
     validation_dir: Path | None = None  # fold_metrics: <fold>/seed<s>.validation.json, the kf and combination fits
+    ingested_dir: Path | None = None  # the ingested missions, whose GT clock offsets the hold-out's GT is read at
 
 
 def check_holdout(cfg: HoldoutConfig, dev_seed: int) -> None:
@@ -278,88 +283,6 @@ def horizon_all(
     return {m: ensemble if m == ENSEMBLE else pd.concat(tables[m], ignore_index=True) for m in order}, whole
 
 
-def navigation_scores(
-    runs: list[tuple[pd.DataFrame, KalmanFilter]], samples: dict, ingested_dir: Path, outage_s: tuple[int, ...]
-) -> dict:
-    """Return the navigate stage's scores (navigation/outages.py) of the hold-out's long outages: every configured
-    run's EKF through every outage of every mission, unaided, aided by each method with its standard deviation and
-    by the true DVL, against the GT position; every track pools all the runs, each with the filter it fitted."""
-    pooled: dict[str, list[dict]] = {}
-    for table, kf in runs:
-        methods = [*(m for m in SEEDED[MODEL] if set(std_columns(m)) <= set(table.columns)), MA]
-        for mission, rows in table.groupby("mission", sort=False):
-            t_s, lla, _ = gt_track(Path(ingested_dir) / f"{mission}.parquet")
-            out, truth = mission_tracks(rows.reset_index(drop=True), samples, (t_s, lla), kf, methods)
-            add_tracks(pooled, out, truth)
-    return pooled_scores(pooled, outage_s)
-
-
-def fold_navigation(navigation_path: Path | None) -> dict | None:
-    """Return the navigate stage's track scores (navigation.json) of the folds, None without it."""
-    if navigation_path is None or not Path(navigation_path).is_file():
-        return None
-    return read_json(navigation_path)["tracks"]
-
-
-def horizon_scores(tables: dict[str, pd.DataFrame]) -> dict:
-    """Return the hold-out's long outages: per method and step, the speed RMSE [m/s], the RMS along-track distance
-    error [m] and the RMS horizontal position error [m] in the navigation frame (the simulated attitude is exact)."""
-    per = {m: horizon_metrics(t, nav_frame=True) for m, t in tables.items()}
-    first = per[MODEL]
-    return {
-        "steps": first["steps"],
-        "outages": first["outages"],
-        "elapsed_s": first["elapsed_s"],
-        "methods": {m: v["methods"][m] for m, v in per.items()},
-    }
-
-
-def rmse(truth: np.ndarray, rows: np.ndarray) -> float:
-    """Return the speed RMSE [m/s] of forecasts (K, D, N, 3) of the N true vectors (N, 3), every row pooled."""
-    k, d = rows.shape[:2]
-    return speed_metrics(np.tile(truth, (k * d, 1)), rows.reshape(-1, 3))["rmse"]
-
-
-def score(test: dict, forecasts: dict[str, np.ndarray], resamples: int, rng: np.random.Generator) -> dict:
-    """Return every method's pooled and per-mission speed RMSE [m/s] and improvement over MA [%], and (not MA) the
-    statistics across missions of its per-mission improvements."""
-    missions = list(dict.fromkeys(test["mission"].tolist()))
-    per = {
-        m: {name: rmse(test["target"][test["mission"] == name], v[:, :, test["mission"] == name]) for name in missions}
-        for m, v in forecasts.items()
-    }
-    pooled = {m: rmse(test["target"], v) for m, v in forecasts.items()}
-    out = {}
-    for m in forecasts:
-        gains = [100 * (1 - per[m][name] / per[MA][name]) for name in missions]
-        out[m] = {
-            "rmse": pooled[m],
-            "vs_ma_pct": 100 * (1 - pooled[m] / pooled[MA]),
-            "missions": {name: {"rmse": per[m][name], "vs_ma_pct": g} for name, g in zip(missions, gains)},
-        }
-        if m != MA:
-            out[m]["across_missions"] = across_missions(np.asarray(gains), resamples, rng)
-        if m in (MODEL, COMBINED, PAPER, KF):
-            out[m]["per_model_rmse"] = [rmse(test["target"], v[None]) for v in forecasts[m]]
-    return out
-
-
-def fold_horizon(horizon_path: Path | None) -> dict | None:
-    """Return {method: speed RMSE [m/s] per step} of the folds' long outages (the evaluate stage's horizon.json),
-    None without it."""
-    if horizon_path is None or not Path(horizon_path).is_file():
-        return None
-    return {m: v["rmse"] for m, v in read_json(horizon_path)["methods"].items()}
-
-
-def fold_figures(metrics_path: Path | None) -> dict | None:
-    """Return {method: {rmse, vs_ma_pct}} pooled over the folds (the evaluate stage's verdict), None without it."""
-    if metrics_path is None or not Path(metrics_path).is_file():
-        return None
-    overall = read_json(metrics_path).get("verdict", {}).get("overall", {})
-    return {m: {"rmse": v["rmse"], "vs_ma_pct": v["vs_ma_pct"]} for m, v in overall.items()}
-
-
 def run_holdout(
     cfg: HoldoutConfig,
     dev: Development,
@@ -374,13 +297,13 @@ def run_holdout(
     progress: bool = False,
     *,
     max_s: int,
-    outage_s: tuple[int, ...],
+    navigate: NavigateConfig,
 ) -> dict:
     """Return the hold-out's scores after writing holdout.dir, holdout.out_json and holdout.out_md; `threads`: torch's
-    (None: as it is); `max_s`: the long outages' length (horizon.max_s); `outage_s`: the outage lengths navigated
-    (navigate.outage_s)."""
+    (None: as it is); `max_s`: the long outages' length (horizon.max_s); `navigate`: the outage lengths navigated and
+    the GT clock offsets searched, on the development missions (navigate.*)."""
     check_holdout(cfg, dev.seed)
-    check_navigate(NavigateConfig(outage_s), max_s)
+    check_navigate(navigate, max_s)
     axes = development_axes(dev.dataset_dir, dataset, outage, dev.seed, ingest_cfg.window)
     models = trained_models(dev)
     import torch
@@ -416,7 +339,12 @@ def run_holdout(
     tables, runs = horizon_all(samples, named, dataset.noise, draws, cfg.seed, max_s, fits, progress)
     horizon = horizon_scores(tables)
     horizon["folds"] = fold_horizon(dev.horizon_metrics)  # for comparison only
-    navigation = navigation_scores(runs, samples, Path(cfg.dir) / "ingested", outage_s)
+    offsets, clocks = AS_STAMPED, None
+    if dev.ingested_dir is not None:  # every development mission; none is the hold-out's
+        bound = navigate.max_clock_offset_s
+        offsets, clocks = offsets_without(fold_offsets(dev.ingested_dir, bound), "", bound)
+    navigation = navigation_scores(runs, samples, Path(cfg.dir) / "ingested", navigate.outage_s, offsets)
+    navigation["gt_clock"] = clocks
     navigation["folds"] = fold_navigation(dev.navigation)  # for comparison only
     result = {
         "rule": RULE,

@@ -43,16 +43,27 @@ from stbeamsnet.names import (
     std_columns,
     true_columns,
 )
+from stbeamsnet.navigation.clocks import (
+    STEP_S,
+    ClockOffsets,
+    clock_offsets,
+    gt_attitude,
+    interpolated,
+    misfit_surface,
+    rms_misfit,
+)
 from stbeamsnet.navigation.ekf import navigate
 
 GT_POSITION = ("gt_lat", "gt_lon", "gt_alt")  # [rad, rad, m], as ingested
 GT_VELOCITY = ("gt_vn", "gt_ve")  # [m/s]: what the position's own steps must agree with
 PLAN = (INS, MA, MODEL)  # the tracks of the plan view
+AS_STAMPED = ClockOffsets()  # the GT read at the DVL epochs' own times
 
 
 @dataclass(frozen=True)
 class NavigateConfig:
     outage_s: tuple[int, ...] = (10, 30, 60)  # outage lengths scored [s at 1 Hz], each <= horizon.max_s
+    max_clock_offset_s: float = 3.0  # the GT clock offsets searched, +- this (navigation/clocks.py) [s]
 
 
 def check_navigate(cfg: NavigateConfig, max_s: int) -> None:
@@ -62,6 +73,8 @@ def check_navigate(cfg: NavigateConfig, max_s: int) -> None:
         raise ConfigError(
             f"navigate.outage_s must be lengths between 1 and horizon.max_s={max_s} [s], got {list(cfg.outage_s)}"
         )
+    if not cfg.max_clock_offset_s >= 2 * STEP_S:
+        raise ConfigError(f"navigate.max_clock_offset_s must be at least {2 * STEP_S} s, got {cfg.max_clock_offset_s}")
 
 
 def gt_track(path: Path) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -134,14 +147,23 @@ def outage_imu(samples: dict, mission: str, max_s: int, per: int, table: pd.Data
     return np.tile(imu.reshape(-1, max_s, per, imu.shape[2]), (draws, 1, 1, 1))
 
 
-def tracks(table: pd.DataFrame, imu: np.ndarray, kf: KalmanFilter, truth: np.ndarray, methods: list[str]) -> dict:
+def tracks(
+    table: pd.DataFrame,
+    imu: np.ndarray,
+    kf: KalmanFilter,
+    truth: np.ndarray,
+    methods: list[str],
+    attitude: np.ndarray | None = None,
+) -> dict:
     """Return per track (INS, DVL, every method of `methods`) its EKF's position error (K, L, 3), its position
-    covariance (K, L, 3, 3) and its velocity error (K, L, 3) on one long-outage table."""
+    covariance (K, L, 3, 3) and its velocity error (K, L, 3) on one long-outage table; `attitude` (K, L, 3): the
+    roll, pitch and yaw that rotate each step's velocity, the table's GT attitude when None."""
     if not set(columns(KF) + std_columns(KF)) <= set(table.columns):
         raise InputError("a long-outage table without the Kalman filter's forecast and sigma; rerun the train stage")
     v_kf, s_kf = by_outage(table, columns(KF)), by_outage(table, std_columns(KF))
     v_true = by_outage(table, true_columns())
-    attitude = by_outage(table, ["gt_roll", "gt_pitch", "gt_yaw"])
+    if attitude is None:
+        attitude = by_outage(table, ["gt_roll", "gt_pitch", "gt_yaw"])
     rotation = rotation_nb(*np.moveaxis(attitude, -1, 0))
     dt_s = by_outage(table, ["dt_s"])[..., 0]
     aiding = {INS: None, DVL: (v_true, np.broadcast_to(np.asarray(kf.r), v_true.shape))}
@@ -155,16 +177,49 @@ def tracks(table: pd.DataFrame, imu: np.ndarray, kf: KalmanFilter, truth: np.nda
 
 
 def mission_tracks(
-    table: pd.DataFrame, samples: dict, gt: tuple[np.ndarray, np.ndarray], kf: KalmanFilter, methods: list[str]
+    table: pd.DataFrame,
+    samples: dict,
+    gt: tuple[np.ndarray, np.ndarray],
+    kf: KalmanFilter,
+    methods: list[str],
+    offsets: ClockOffsets = AS_STAMPED,
+    gt_attitude_track: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[dict, np.ndarray]:
-    """Return `tracks` of one fold's long-outage table and the GT position (K, L, 3) they are scored against."""
+    """Return `tracks` of one fold's long-outage table and the GT position (K, L, 3) they are scored against, the
+    GT read `offsets` later than the DVL's clock: its position from `gt` (times, latitude, longitude, altitude),
+    its attitude from `gt_attitude_track` (times, roll, pitch, unwrapped yaw), needed for an attitude offset."""
     L = int(table["step"].max())
     imu = outage_imu(samples, str(table["mission"].iloc[0]), L, kf.per, table)
     t = table["t_s"].to_numpy(np.float64)
     first = by_outage(table, ["t_s", "dt_s"])[:, 0]
     t0 = np.repeat(first[:, 0] - first[:, 1], L)  # the last DVL epoch before each outage
-    truth = local_ned(*gt, t, t0).reshape(-1, L, 3)
-    return tracks(table, imu, kf, truth, methods), truth
+    truth = local_ned(*gt, t + offsets.position_s, t0 + offsets.position_s).reshape(-1, L, 3)
+    attitude = None  # the table's GT attitude: the GT's at each epoch as stamped, 6 decimals
+    if gt_attitude_track is not None:
+        attitude = interpolated(t + offsets.attitude_s, *gt_attitude_track).reshape(-1, L, 3)
+    elif offsets.attitude_s != 0:
+        raise ValueError("an attitude offset needs the GT attitude track")
+    return tracks(table, imu, kf, truth, methods, attitude), truth
+
+
+def read_gt_attitude(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Return an ingested mission's DVL epochs' times (T,) and GT attitude (T, 3), the yaw unwrapped."""
+    table = pd.read_parquet(path, columns=["t_s", "gt_roll", "gt_pitch", "gt_yaw"])
+    return table["t_s"].to_numpy(np.float64), gt_attitude(table)
+
+
+def fold_offsets(ingested_dir: Path, max_s: float) -> dict[str, dict[str, tuple[np.ndarray, int] | None]]:
+    """Return every ingested mission's clock `misfit_surface`, by mission, for `offsets_without`."""
+    return {p.stem: misfit_surface(p, max_s) for p in sorted(Path(ingested_dir).glob("*.parquet"))}
+
+
+def offsets_without(surfaces: dict, test_mission: str, max_s: float) -> tuple[ClockOffsets, dict]:
+    """Return the clock offsets measured on every mission but a fold's test mission, and what navigation.json says
+    of them: the offsets and the RMS misfit of those missions' DVL to the GT velocity as stamped and as read."""
+    others = {m: s for m, s in surfaces.items() if m != test_mission}
+    offsets = clock_offsets(others, max_s)
+    misfit = {"as_stamped": rms_misfit(others, max_s, AS_STAMPED), "as_read": rms_misfit(others, max_s, offsets)}
+    return offsets, {"attitude_s": offsets.attitude_s, "position_s": offsets.position_s, "dvl_misfit_mps": misfit}
 
 
 def nees_bounds(k: int, dof: int = 2) -> list[float]:
@@ -220,8 +275,10 @@ def navigation(
     """Return the navigation scores of every fold's long outages (module docstring), the plan view of the first
     fold's first outage and the position error against time of every track."""
     runs = [(MODEL, run_name(s)) for s in seeds] + [(PAPER, run_name(s, "paper")) for s in paper_seeds]
-    pooled, plan, swapped = {}, None, []
+    pooled, plan, swapped, clocks = {}, None, [], {}
+    surfaces = fold_offsets(ingested_dir, cfg.max_clock_offset_s)
     for fold in folds:
+        offsets, clocks[fold] = offsets_without(surfaces, fold, cfg.max_clock_offset_s)
         for i, (network, name) in enumerate(runs):
             path = Path(horizon_dir) / fold / f"{name}.csv"
             scores_path = Path(validation_dir) / fold / f"{name}.validation.json"
@@ -235,10 +292,11 @@ def navigation(
             kf = KalmanFilter.from_dict(constants)
             seeded = [m for m in SEEDED[network] if set(std_columns(m)) <= set(table.columns)]
             methods = seeded if i > 0 else [*seeded, MA]
-            *gt, turned = gt_track(Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet")
+            path = Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet"
+            *gt, turned = gt_track(path)
             if turned and i == 0:
                 swapped.append(fold)
-            out, truth = mission_tracks(table, samples, gt, kf, methods)
+            out, truth = mission_tracks(table, samples, gt, kf, methods, offsets, read_gt_attitude(path))
             if i > 0:
                 out = {m: out[m] for m in seeded}
             elif plan is None:
@@ -248,6 +306,7 @@ def navigation(
         **pooled_scores(pooled, cfg.outage_s),
         "plan": plan,
         "gt_position_swapped": swapped,  # missions whose GT latitude and longitude were labelled the other way
+        "gt_clocks": clocks,  # per fold: how much later the GT attitude and position were read [s], and why
     }
 
 

@@ -61,6 +61,26 @@ def uncertainty_section(metrics: dict, horizon: dict | None, figure: Path | None
     return blocks
 
 
+def clock_text(clocks: dict[str, dict]) -> str:
+    """Return what the folds' GT clock offsets (navigation.json's gt_clocks) were and what they bought."""
+
+    def span(values: list[float], digits: int) -> str:
+        low, high = fmt(min(values), digits), fmt(max(values), digits)
+        return low if low == high else f"{low} .. {high}"
+
+    a = [c["attitude_s"] for c in clocks.values()]
+    b = [c["position_s"] for c in clocks.values()]
+    stamped = [c["dvl_misfit_mps"]["as_stamped"] for c in clocks.values()]
+    read = [c["dvl_misfit_mps"]["as_read"] for c in clocks.values()]
+    return (
+        "The GT is read at the DVL's clock: each fold measures how much later the GT attitude and the GT position "
+        "were logged on its other missions, never its test mission (the pair that fits the DVL best to the GT "
+        f"velocity, `navigation/clocks.py`). Attitude {span(a, 1)} s, position {span(b, 1)} s later; the RMS "
+        f"horizontal misfit of those missions' DVL to the GT velocity is {span(read, 3)} m/s so read, "
+        f"{span(stamped, 3)} m/s as stamped."
+    )
+
+
 def navigation_section(nav: dict | None, figures: dict[str, Path]) -> list[Block]:
     """Return the navigation section: every track's position error at each outage length, its NEES, the error
     against time and one outage in plan view."""
@@ -81,6 +101,8 @@ def navigation_section(nav: dict | None, figures: dict[str, Path]) -> list[Block
             "final error against the INS alone and the MA-aided EKF."
         )
     )
+    if nav.get("gt_clocks"):
+        blocks.append(text(clock_text(nav["gt_clocks"])))
     rows = []
     for L in map(str, nav["outage_s"]):
         ins, ma = tracks.get("ins", {}).get(L), tracks.get("ma", {}).get(L)
