@@ -29,7 +29,7 @@ from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, make_dataset
 from stbeamsnet.data.ingest import IngestConfig, ingest
 from stbeamsnet.data.samples import load
 from stbeamsnet.holdout import Development, fitted_beside, forecast_all, score, trained_models
-from stbeamsnet.names import COMBINED, ENSEMBLE, KF, MA, MODEL
+from stbeamsnet.names import COMBINED, ENSEMBLE, KF, MA, MA_TURN, MODEL, TURNED
 
 IMU_RATES = (50, 200, 400)
 DVL_RATES = (2, 5)
@@ -93,7 +93,7 @@ def main() -> None:
     source = Path(args.raw_dir) / args.mission
     variants = [("original", None, 0)] + [(f"IMU {r} Hz", imu_variant, r) for r in IMU_RATES]
     variants += [(f"DVL {m} Hz", dvl_variant, m) for m in DVL_RATES]
-    methods = (MODEL, ENSEMBLE, COMBINED, KF, MA)
+    methods = (MODEL, ENSEMBLE, COMBINED, TURNED, KF, MA, MA_TURN)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, make, rate in variants:

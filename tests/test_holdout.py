@@ -25,6 +25,7 @@ from stbeamsnet.evaluation.folds import FoldOutputs
 from stbeamsnet.evaluation.forecasts import noise_draws
 from stbeamsnet.evaluation.horizon import long_outages
 from stbeamsnet.evaluation.kalman import KalmanFilter
+from stbeamsnet.evaluation.turn import TurnModel
 from stbeamsnet.holdout import (
     Development,
     HoldoutConfig,
@@ -59,9 +60,11 @@ QUICK.update(ema_decay=0.0, rollout=0.0, val_draws=1, schedule="constant", optim
 # (setup, seed, model, train): a configured model seeing one DVL interval of IMU, the paper's two
 KF = KalmanFilter((0.002,) * 3, (0.001,) * 3, (0.0001,) * 3, (1.0, 1.0, 1.0), 0.01, 100)  # a run's fitted filter
 W = [[0.25, 0.5, 0.75]]  # ST-BeamsNet + MA's weights of the network at step 1, per axis
+W_TURN = [[0.6, 0.7, 0.8]]  # ST-BeamsNet + MA-turn's
+TURN = TurnModel(sway_m=-3.0, heave_m=-2.0, per=100)  # a run's fitted MA-turn
 SCALES = {"st_beamsnet": [[4.0, 4.0, 9.0]], "ma": [[2.0, 2.0, 2.0]]}  # the variance scales, at step 1 and on
 SETUPS = [
-    ("configured", 42, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False), 1),
+    ("configured", 42, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False), 2),
     ("paper", 7, ModelConfig(gamma=20, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True), 2),
 ]
 
@@ -85,7 +88,14 @@ def dev(tmp_path_factory):
             if setup == "configured":  # what the train stage fits beside a configured run, as it writes it
                 scores = root / "fold_metrics" / fold / f"seed{seed}.validation.json"
                 scores.parent.mkdir(parents=True)
-                scores.write_text(json.dumps({"kf": KF.as_dict(), "combination_weights": W, "variance_scales": SCALES}))
+                fitted = {
+                    "kf": KF.as_dict(),
+                    "ma_turn": TURN.as_dict(),
+                    "combination_weights": W,
+                    "turn_weights": W_TURN,
+                }
+                fitted["variance_scales"] = SCALES
+                scores.write_text(json.dumps(fitted))
     return root, Development(
         seed=42,
         dataset_dir=root / "dataset",
@@ -215,15 +225,23 @@ def test_the_pooled_rmse_is_the_one_of_the_forecasts(dev, scored):
     assert result["methods"]["st_beamsnet_ens"]["rmse"] == pytest.approx(pooled(ensemble), 1e-9)
     paper = sum((nets[n] for n in result["models"]["st_beamsnet_paper"]), [])
     assert result["methods"]["st_beamsnet_paper"]["rmse"] == pytest.approx(pooled(paper), 1e-9)
-    # The configured runs' Kalman filters and ST-BeamsNet + MA, with what each run fitted beside it.
+    # The configured runs' Kalman filters, MA-turn and ST-BeamsNet + MA-turn, with what each run fitted beside it.
     step = np.zeros(len(truth), dtype=int)  # outages of one epoch
     kf = [recursive_forecast(KF, newest_imu(d, modules[n].hparams.imu_len)["imu"], d["dvl_past"], step)
           for n in result["models"]["st_beamsnet"] for d in drawn]  # fmt: skip
     assert result["methods"]["kf"]["rmse"] == pytest.approx(pooled(kf), 1e-9)
+    turn = [TURN({"imu": newest_imu(d, modules[n].hparams.imu_len)["imu"], "dvl_past": d["dvl_past"]})
+            for n in result["models"]["st_beamsnet"] for d in drawn]  # fmt: skip
+    assert result["methods"]["ma_turn"]["rmse"] == pytest.approx(pooled(turn), 1e-9)
     ma_v = [d["dvl_past"].astype(np.float64).mean(axis=1) for d in drawn]
-    combined = [np.asarray(W[0]) * c[d] + (1 - np.asarray(W[0])) * ma_v[d] for c in configured for d in range(DRAWS)]
-    assert result["methods"]["st_beamsnet_ma"]["rmse"] == pytest.approx(pooled(combined), 1e-9)
-    assert len(result["methods"]["st_beamsnet_ma"]["per_model_rmse"]) == len(configured)
+    for name, weights, partner in (
+        ("st_beamsnet_ma", W, lambda i, d: ma_v[d]),
+        ("st_beamsnet_turn", W_TURN, lambda i, d: turn[i * DRAWS + d]),
+    ):
+        w = np.asarray(weights[0])
+        combined = [w * c[d] + (1 - w) * partner(i, d) for i, c in enumerate(configured) for d in range(DRAWS)]
+        assert result["methods"][name]["rmse"] == pytest.approx(pooled(combined), 1e-9)
+        assert len(result["methods"][name]["per_model_rmse"]) == len(configured)
     ma, net = result["methods"]["ma"], result["methods"]["st_beamsnet"]
     assert net["vs_ma_pct"] == pytest.approx(100 * (1 - net["rmse"] / ma["rmse"]))
     assert net["across_missions"]["missions"] == 2 and "across_missions" not in ma
@@ -259,8 +277,10 @@ def test_the_long_outages_are_every_method_recursively_through_the_holdouts_outa
     assert horizon["methods"]["st_beamsnet_ens"]["rmse"] == pytest.approx(per_step(truth, ensemble), rel=1e-5)
     paper = sum((nets[n] for n in result["models"]["st_beamsnet_paper"]), [])
     assert horizon["methods"]["st_beamsnet_paper"]["rmse"] == pytest.approx(per_step(truth, paper), rel=1e-5)
-    assert horizon["methods"]["kf"]["rmse"] == pytest.approx(per_step(truth, recursed(KF, 100)[1] * 2), rel=1e-9)
-    assert set(horizon["methods"]) >= {"st_beamsnet_ma", "oracle", "last", "linear"}
+    assert horizon["methods"]["kf"]["rmse"] == pytest.approx(per_step(truth, recursed(KF, 200)[1] * 2), rel=1e-9)
+    turn = per_step(truth, recursed(TURN, 200)[1] * 2)  # the configured runs' window: two intervals
+    assert horizon["methods"]["ma_turn"]["rmse"] == pytest.approx(turn, rel=1e-9)
+    assert set(horizon["methods"]) >= {"st_beamsnet_ma", "st_beamsnet_turn", "ma_turn", "oracle", "last", "linear"}
     assert all(len(v["position_rms_m"]) == MAX_S for v in horizon["methods"].values())
     # The oracle's error is its measurement errors' mean, whatever the step: below every forecaster's at the last.
     last = {m: v["rmse"][-1] for m, v in horizon["methods"].items()}
@@ -302,7 +322,11 @@ def test_the_holdout_navigates_each_configured_runs_outages_as_the_navigate_stag
     assert len(runs) == len(FOLDS)  # the configured runs: one seed per fold
     stage = stage_navigation(scored, tmp_path, folds)
     tracks = result["navigation"]["tracks"]
-    assert list(tracks) == list(stage["tracks"]) == ["st_beamsnet", "st_beamsnet_ma", "ma", "ins", "dvl"]
+    assert (
+        list(tracks)
+        == list(stage["tracks"])
+        == ["st_beamsnet", "st_beamsnet_ma", "st_beamsnet_turn", "ma", "ma_turn", "ins", "dvl"]
+    )
     for track, v in tracks.items():
         for L in map(str, OUTAGE_S):
             for key in ("final_m", "rms_m", "final_pct", "velocity_rmse_mps", "nees"):
@@ -358,16 +382,17 @@ def test_a_missing_model_is_named_in_one_line(dev):
 def test_validation_scores_without_what_the_holdout_needs_are_named_in_one_line(dev, tmp_path):
     _, development = dev
     models = trained_models(development)
-    for fold in FOLDS:  # what an older train stage wrote: no variance scales
-        scores = json.loads((development.validation_dir / fold / "seed42.validation.json").read_text())
-        del scores["variance_scales"]
-        write_json(tmp_path / fold / "seed42.validation.json", scores)
-    with pytest.raises(InputError) as err:
-        fitted_beside(replace(development, validation_dir=tmp_path), models)
-    assert str(err.value) == (
-        f"{tmp_path / FOLDS[0] / 'seed42.validation.json'}: no Kalman filter, combination fit or variance scales, "
-        "written by an older train stage"
-    )
+    for missing in ("variance_scales", "ma_turn", "turn_weights"):  # what older train stages wrote
+        for fold in FOLDS:
+            scores = json.loads((development.validation_dir / fold / "seed42.validation.json").read_text())
+            del scores[missing]
+            write_json(tmp_path / missing / fold / "seed42.validation.json", scores)
+        with pytest.raises(InputError) as err:
+            fitted_beside(replace(development, validation_dir=tmp_path / missing), models)
+        assert str(err.value) == (
+            f"{tmp_path / missing / FOLDS[0] / 'seed42.validation.json'}: no Kalman filter, MA-turn, combination fit "
+            "or variance scales: written by an older train stage"
+        )
 
 
 def test_the_checkpoints_are_where_the_train_stage_writes_them():

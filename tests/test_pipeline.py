@@ -70,28 +70,42 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     assert "GPU available" in log and "litlogger" not in log  # Lightning's own lines, less its advert
     metrics = json.loads((project / "reports/metrics.json").read_text())
     assert sorted(metrics["folds"]) == sorted(folds)
-    methods = {"st_beamsnet", "st_beamsnet_ens", "st_beamsnet_ma", "st_beamsnet_paper", *BASELINES, "kf", "oracle"}
+    methods = {"st_beamsnet", "st_beamsnet_ens", "st_beamsnet_ma", "st_beamsnet_turn", "st_beamsnet_paper", *BASELINES}
+    methods |= {"kf", "ma_turn", "oracle"}
     assert (
         set(metrics["overall"])
         == methods
         == set(metrics["verdict"]["overall"])
         == set(metrics["paper_protocol"]["overall"])
     )
-    for network in ("st_beamsnet", "st_beamsnet_ma"):  # one score per seed: the combination is of each seed's
+    for network in (
+        "st_beamsnet",
+        "st_beamsnet_ma",
+        "st_beamsnet_turn",
+    ):  # one score per seed: the combination is of each seed's
         assert len(metrics["verdict"]["overall"][network]["per_seed_rmse"]) == len(seeds)
     # Every method with a standard deviation is scored on it, its coverage a share of the rows.
     sigma = metrics["uncertainty"]
-    assert set(sigma) == {"st_beamsnet", "st_beamsnet_ma", "st_beamsnet_paper", "ma", "kf"}
+    assert set(sigma) == {
+        "st_beamsnet",
+        "st_beamsnet_ma",
+        "st_beamsnet_turn",
+        "st_beamsnet_paper",
+        "ma",
+        "kf",
+        "ma_turn",
+    }
     assert all(0 < s["coverage_68"]["pooled"] < s["coverage_95"]["pooled"] <= 1 for s in sigma.values())
     horizon = json.loads((project / "reports/horizon.json").read_text())
     assert horizon["steps"] == list(range(1, params["horizon"]["max_s"] + 1)) and horizon["nav_frame"]
     assert set(horizon["methods"]) == methods and sorted(horizon["folds"]) == sorted(folds)
     # Every track through every outage length; on simulated missions the true DVL's floor is near zero.
     nav = json.loads((project / "reports/navigation.json").read_text())
-    assert list(nav["tracks"]) == ["st_beamsnet", "st_beamsnet_ma", "st_beamsnet_paper", "ma", "ins", "dvl"]
+    tracks = ["st_beamsnet", "st_beamsnet_ma", "st_beamsnet_turn", "st_beamsnet_paper", "ma", "ma_turn", "ins", "dvl"]
+    assert list(nav["tracks"]) == tracks
     longest = str(params["navigate"]["outage_s"][-1])
     assert nav["tracks"]["dvl"][longest]["final_m"] < 0.2 * nav["tracks"]["ins"][longest]["final_m"]
-    for network in ("st_beamsnet", "st_beamsnet_ma"):
+    for network in ("st_beamsnet", "st_beamsnet_ma", "st_beamsnet_turn"):
         assert nav["tracks"][network][longest]["outages"] == len(seeds) * nav["tracks"]["ins"][longest]["outages"]
     report = (project / "reports/report.md").read_text()
     assert "## Noise floor" in report and "## Longer outages" in report and "## What the error costs" in report

@@ -6,9 +6,10 @@ missions from the same simulator (simulate.*) with a seed of its own, holdout.se
 its own, not simulate.*, so that the simulate stage's params, and every stage after it,
 stay as they are), builds their samples as the ingest and dataset stages do, and scores the models the train
 stages already wrote, with what each configured run fitted beside it (its validation scores: the Kalman
-filter's constants and ST-BeamsNet + MA's weights). A hold-out mission chooses nothing: the IMU axes' signs are
-the ones the development missions chose (the dataset stage's summary.json), each model brings its own
-normalisation, and the noise of the hold-out's DVL vectors and of its test draws comes from holdout.seed alone.
+filter's constants, MA-turn's slopes and ST-BeamsNet + MA-turn's weights). A hold-out mission chooses nothing:
+the IMU axes' signs are the ones the development missions chose (the dataset stage's summary.json), each model
+brings its own normalisation, and the noise of the hold-out's DVL vectors and of its test draws comes from
+holdout.seed alone.
 
 It scores the long outages too, cut as the train stage cuts a test mission's (horizon.max_s epochs, one starting
 every max_s + n epochs) and forecast recursively by every method: the long-outage levers were chosen on the folds
@@ -37,11 +38,12 @@ from stbeamsnet.data.simulate import SimConfig
 from stbeamsnet.data.split import newest_imu
 from stbeamsnet.errors import ConfigError, InputError
 from stbeamsnet.evaluation.baselines import BASELINES
-from stbeamsnet.evaluation.combination import combine
+from stbeamsnet.evaluation.combination import WEIGHT_KEYS, combine
 from stbeamsnet.evaluation.coverage import calibrate
 from stbeamsnet.evaluation.forecasts import horizon_table, network, noise_draws
 from stbeamsnet.evaluation.horizon import oracle
 from stbeamsnet.evaluation.kalman import KalmanFilter
+from stbeamsnet.evaluation.turn import TurnModel
 from stbeamsnet.holdout_scores import (
     fold_figures,
     fold_horizon,
@@ -56,9 +58,12 @@ from stbeamsnet.names import (
     ENSEMBLE,
     KF,
     MA,
+    MA_TURN,
     MODEL,
     ORACLE,
     PAPER,
+    PARTNERS,
+    TURNED,
     columns,
     methods_of,
     run_name,
@@ -144,9 +149,10 @@ def fitted_beside(dev: Development, models: list[tuple[str, str, Path]]) -> list
         if not path.is_file():
             raise InputError(f"{path}: missing validation scores of {name}; run `dvc repro` first")
         scores = read_json(path)
-        if not {"kf", "combination_weights", "variance_scales"} <= set(scores):
+        if not {"kf", "ma_turn", *WEIGHT_KEYS.values(), "variance_scales"} <= set(scores):
             raise InputError(
-                f"{path}: no Kalman filter, combination fit or variance scales, written by an older train stage"
+                f"{path}: no Kalman filter, MA-turn, combination fit or variance scales: written by an older train "
+                "stage"
             )
         out.append(scores)
     return out
@@ -204,7 +210,7 @@ def forecast_all(
 ):
     """Return the scored samples (the outage epochs) under draw 0 and {method: forecasts (K, D, N, 3)}: K models
     (1 for the ensemble, the baselines and the oracle), D noise draws of seed `seed`, N outage epochs. With `fits`
-    (fitted_beside's, per module), each configured run's Kalman filter and ST-BeamsNet + MA too."""
+    (fitted_beside's, per module), each configured run's Kalman filter, MA-turn and ST-BeamsNet + MA-turn too."""
     from tqdm import tqdm
 
     test = select(samples, samples["is_outage"])
@@ -224,15 +230,20 @@ def forecast_all(
         )
     fitted = [(f, module) for f, (m, module) in zip(fits or [None] * len(modules), modules) if f is not None]
     if fitted:
-        kf, combined = [], []
+        kf, turn, combined = [], [], {name: [] for name in PARTNERS}
         for (scores, module), v in zip(fitted, out[MODEL]):  # out[MODEL]: the configured modules, in order
             cut = [newest_imu(d, module.hparams.imu_len) for d in drawn]
             kf.append(
                 [recursive_forecast(KalmanFilter.from_dict(scores["kf"]), d["imu"], d["dvl_past"], step) for d in cut]
             )
-            w = np.asarray(scores["combination_weights"])[np.minimum(step, len(scores["combination_weights"]) - 1)]
-            combined.append(w * v + (1 - w) * out[MA][0])
-        out = {**{m: out[m] for m in (MODEL, ENSEMBLE)}, COMBINED: np.asarray(combined), **out, KF: np.asarray(kf)}
+            f = TurnModel.from_dict(scores["ma_turn"])
+            turn.append(np.asarray([recursive_forecast(f, d["imu"], d["dvl_past"], step) for d in cut]))
+            partners = {COMBINED: out[MA][0], TURNED: turn[-1]}
+            for name, weights in ((n, scores[WEIGHT_KEYS[n]]) for n in PARTNERS):
+                w = np.asarray(weights)[np.minimum(step, len(weights) - 1)]
+                combined[name].append(w * v + (1 - w) * partners[name])
+        combos = {name: np.asarray(v) for name, v in combined.items()}
+        out = {**{m: out[m] for m in (MODEL, ENSEMBLE)}, **combos, **out, KF: np.asarray(kf), MA_TURN: np.asarray(turn)}
     return test, out
 
 
@@ -256,7 +267,8 @@ def horizon_all(
     train stage cuts a test mission's), forecast recursively under `draws` noise draws of `seed`. A network's models
     follow one another (a `seed` column numbers the models); the ensemble is the mean of the configured models'
     forecasts at every step, each fed back its own; the baselines and the oracle come once; with `fits`
-    (fitted_beside's, per module) each configured run's Kalman filter and ST-BeamsNet + MA come with what it fitted.
+    (fitted_beside's, per module) each configured run's Kalman filter, MA-turn and ST-BeamsNet + MA-turn come with
+    what it fitted.
     Beside it, each configured run's whole table and filter: every method's forecast with its standard deviation
     calibrated on the run's validation missions, as the train stage writes a test mission's (navigation_scores)."""
     from tqdm import tqdm
@@ -267,11 +279,14 @@ def horizon_all(
     for i, ((method, module), scores) in enumerate(runs):
         long = newest_imu(samples, module.hparams.imu_len)
         kf = KalmanFilter.from_dict(scores["kf"]) if scores is not None else None
-        table = horizon_table(module, long, max_s, noise, draws, seed, method, kf)
+        turn = TurnModel.from_dict(scores["ma_turn"]) if scores is not None else None
+        table = horizon_table(module, long, max_s, noise, draws, seed, method, kf, turn)
         if scores is not None:
-            table = calibrate(combine(table, scores["combination_weights"]), scores["variance_scales"])
+            for name in PARTNERS:
+                table = combine(table, scores[WEIGHT_KEYS[name]], name)
+            table = calibrate(table, scores["variance_scales"])
             whole.append((table, kf))
-        kept = [method, COMBINED, KF] if scores is not None else [method]
+        kept = [method, *PARTNERS, KF, MA_TURN] if scores is not None else [method]
         if not tables:  # what no model changes: the baselines' and the oracle's forecasts, from the first model's
             kept += [*BASELINES, ORACLE]
         for m in kept:

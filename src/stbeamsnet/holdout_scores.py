@@ -14,7 +14,7 @@ from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import read_json
-from stbeamsnet.names import COMBINED, KF, MA, MODEL, PAPER, SEEDED, std_columns
+from stbeamsnet.names import COMBINED, KF, MA, MA_TURN, MODEL, PAPER, SEEDED, TURNED, std_columns
 from stbeamsnet.navigation.clocks import ClockOffsets
 from stbeamsnet.navigation.outages import (
     AS_STAMPED,
@@ -39,7 +39,7 @@ def navigation_scores(
     filter it fitted."""
     pooled: dict[str, list[dict]] = {}
     for table, kf in runs:
-        methods = [*(m for m in SEEDED[MODEL] if set(std_columns(m)) <= set(table.columns)), MA]
+        methods = [m for m in (*SEEDED[MODEL], MA, MA_TURN) if set(std_columns(m)) <= set(table.columns)]
         for mission, rows in table.groupby("mission", sort=False):
             path = Path(ingested_dir) / f"{mission}.parquet"
             t_s, lla, _ = gt_track(path)
@@ -94,7 +94,7 @@ def score(test: dict, forecasts: dict[str, np.ndarray], resamples: int, rng: np.
         }
         if m != MA:
             out[m]["across_missions"] = across_missions(np.asarray(gains), resamples, rng)
-        if m in (MODEL, COMBINED, PAPER, KF):
+        if m in (MODEL, COMBINED, TURNED, PAPER, KF, MA_TURN):
             out[m]["per_model_rmse"] = [rmse(test["target"], v[None]) for v in forecasts[m]]
     return out
 

@@ -14,20 +14,25 @@ MODEL = "st_beamsnet"  # the network as configured (model.*, train.*), one forec
 ENSEMBLE = "st_beamsnet_ens"  # the mean of the seeds' forecasts
 PAPER = "st_beamsnet_paper"  # the network in the paper's setup (paper_setup.*)
 COMBINED = "st_beamsnet_ma"  # the network and MA combined per outage step (evaluation/combination.py), per seed
+TURNED = "st_beamsnet_turn"  # the network and MA-turn combined the same way: the velocity vector's combination
 MA = "ma"  # the paper's reference: the moving average of the n past vectors
+MA_TURN = "ma_turn"  # MA with the sway and heave of the turn rates' change (evaluation/turn.py), fitted per fold
 KF = "kf"  # the INS/DVL Kalman filter (evaluation/kalman.py), fitted on each fold's fit missions
 ORACLE = "oracle"  # the noise floor, not a competitor
 INS = "ins"  # navigation: the INS alone through an outage (the navigate stage's unaided track)
 DVL = "dvl"  # navigation: aided by the true DVL vector, the floor the attitude and the frames leave
-NETWORKS = (MODEL, ENSEMBLE, COMBINED, PAPER)
-SEEDED = {MODEL: (MODEL, COMBINED), PAPER: (PAPER,)}  # the methods of each setup's runs, one per seed
+NETWORKS = (MODEL, ENSEMBLE, COMBINED, TURNED, PAPER)
+SEEDED = {MODEL: (MODEL, COMBINED, TURNED), PAPER: (PAPER,)}  # the methods of each setup's runs, one per seed
+PARTNERS = {COMBINED: MA, TURNED: MA_TURN}  # each combination's partner of the network
 AXES = ("vx", "vy", "vz")
 LABELS = {
     MODEL: "ST-BeamsNet",
     ENSEMBLE: "ST-BeamsNet (ensemble)",
     PAPER: "ST-BeamsNet (paper setup)",
     COMBINED: "ST-BeamsNet + MA",
+    TURNED: "ST-BeamsNet + MA-turn",
     MA: "MA",
+    MA_TURN: "MA-turn",
     KF: "INS/DVL KF",
     ORACLE: "oracle",
     INS: "INS only",

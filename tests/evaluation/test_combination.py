@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from stbeamsnet.evaluation.combination import combination_weights, combine, weight
-from stbeamsnet.names import COMBINED, MA, MODEL, columns, std_columns, true_columns
+from stbeamsnet.names import COMBINED, MA, MA_TURN, MODEL, TURNED, columns, std_columns, true_columns
 
 STEPS = 12  # the network errs less than MA up to step 6, more after it
 
@@ -66,3 +66,18 @@ def test_a_forecast_better_everywhere_takes_all_the_weight_and_rows_beyond_the_s
     later = t.assign(step=STEPS + 7)
     w = [[1.0] * 3] * (STEPS - 1) + [[0.0] * 3]
     assert np.allclose(combine(later, w)[columns(COMBINED)].to_numpy(), later[columns(MA)].to_numpy())
+
+
+def test_the_turn_combination_weighs_ma_turn_and_stands_after_the_ma_one():
+    rng = np.random.default_rng(2)
+    t = outages(rng, 2_000, (0.05, 0.10), (0.10, 0.05))
+    t[columns(MA_TURN)] = t[columns(MODEL)].to_numpy() + 10.0  # a partner far from both: weight 1 on the network
+    e_net = t[columns(MODEL)].to_numpy() - t[true_columns()].to_numpy()
+    w_ma = combination_weights(t, (e_net, t[columns(MA)].to_numpy() - t[true_columns()].to_numpy()))
+    w_turn = combination_weights(t, (e_net, e_net + 10.0), TURNED)
+    assert np.allclose(w_turn, 1.0, atol=1e-3) and not np.allclose(w_ma, 1.0, atol=0.1)  # each from its own partner
+    both = combine(combine(t, w_ma), w_turn, TURNED)
+    at = list(both.columns)
+    assert at.index(std_columns(MODEL)[-1]) < at.index(columns(COMBINED)[0]) < at.index(columns(TURNED)[0])
+    assert np.allclose(both[columns(TURNED)].to_numpy(), t[columns(MODEL)].to_numpy(), atol=1e-3)
+    assert both[columns(COMBINED)].equals(combine(t, w_ma)[columns(COMBINED)])

@@ -10,9 +10,10 @@ import torch
 from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows, mission_seed
 from stbeamsnet.data.samples import concat
-from stbeamsnet.data.split import fit_stats, fold_samples, make_folds
+from stbeamsnet.data.split import fit_stats, fold_samples, make_folds, newest_imu
 from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, run_fold
 from stbeamsnet.evaluation.metrics import speed_metrics
+from stbeamsnet.evaluation.turn import TurnModel, fit_turn
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.settings import TrainConfig
 from tables import mission_table
@@ -124,5 +125,12 @@ def test_the_validation_scores_read_the_validation_mission_alone(tmp_path):
     assert set(curves) >= {"st_beamsnet", "ma", "oracle"} and scores["horizon"]["outages"] >= 1
     assert all(len(c) == len(scores["horizon"]["steps"]) == 30 for c in curves.values())
     assert curves["ma"][-1] > curves["ma"][0]  # a forecast held through the outage drifts from the truth
-    w = np.asarray(scores["combination_weights"])  # ST-BeamsNet + MA's weights: of the validation mission too
+    # MA-turn, fitted on the fit missions and scored on the validation mission through the run's own IMU window.
+    turn = TurnModel.from_dict(scores["ma_turn"])
+    fit, val_cut = (newest_imu(s, 2 * WINDOW) for s in fold_samples(clean, fold, "all")[:2])
+    assert turn == fit_turn(fit, WINDOW) and turn.sway_m != 0
+    assert scores["rmse_mps"]["ma_turn"] == pytest.approx(speed_metrics(val["target"], turn(val_cut))["rmse"], 1e-12)
+    w = np.asarray(scores["combination_weights"])  # ST-BeamsNet + MA-turn's weights: of the validation mission too
     assert w.shape == (30, 3) and ((0 <= w) & (w <= 1)).all()
+    w_turn = np.asarray(scores["turn_weights"])  # ST-BeamsNet + MA-turn's, from MA-turn's errors
+    assert w_turn.shape == (30, 3) and ((0 <= w_turn) & (w_turn <= 1)).all() and not np.array_equal(w, w_turn)

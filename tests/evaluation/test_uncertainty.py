@@ -56,6 +56,21 @@ def test_compare_gives_each_method_its_rmse_and_its_improvement_over_the_referen
     assert out["net"]["rmse_ci"][0] < 0.07 < out["net"]["rmse_ci"][1]
 
 
+def test_a_method_added_leaves_every_other_methods_intervals_as_they_were():
+    rng = np.random.default_rng(4)
+    cluster = np.repeat(np.arange(9), 40)
+    truth = rng.normal(size=len(cluster))
+    net = np.stack([truth + rng.normal(0, 0.07, len(cluster)) for _ in range(3)])
+    other = np.stack([truth + rng.normal(0, 0.08, len(cluster)) for _ in range(3)])
+    ma = truth + rng.normal(0, 0.10, len(cluster))
+    before = {"net": (net - truth) ** 2, "ma": (ma - truth)[None] ** 2}
+    after = {"other": (other - truth) ** 2, "net": before["net"], "ma": before["ma"]}  # drawn before "net"
+    alone = compare(before, cluster, "ma", 300, np.random.default_rng(5))
+    beside = compare(after, cluster, "ma", 300, np.random.default_rng(5))
+    assert beside["net"] == alone["net"] and beside["ma"] == alone["ma"]
+    assert beside["other"]["rmse_ci"] != alone["net"]["rmse_ci"]
+
+
 def ar1(rng, n, phi=0.5):
     e = np.zeros(n)
     shocks = rng.normal(size=n)

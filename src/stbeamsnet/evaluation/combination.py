@@ -1,19 +1,25 @@
-"""ST-BeamsNet and MA combined: the forecast w v_ST + (1 - w) v_MA, one weight per outage step and axis.
+"""ST-BeamsNet and a baseline combined: the forecast w v_ST + (1 - w) v_B, one weight per outage step.
 
-Through a long outage the network's recursion drifts while MA's held mean does not, and which of the two errs
-less changes with the step. Their combination with the weight that minimises the squared error (Bates and
-Granger's),
+Through a long outage the network's recursion drifts while a baseline's held mean does not, and which of the two
+errs less changes with the step. Two partners B, each its own method (names.PARTNERS):
+- MA (ST-BeamsNet + MA, `st_beamsnet_ma`);
+- MA-turn (ST-BeamsNet + MA-turn, `st_beamsnet_turn`): MA with the sway of the turn since the outage began
+  (evaluation/turn.py). On the validation missions it has the lower error of the velocity vector, which the
+  navigation integrates, and the higher error of the speed, the paper's metric (docs/verdict.md): each is the
+  better combination by one of the two.
 
-    w = (S_mm - S_sm) / (S_ss + S_mm - 2 S_sm),  S_ab = mean(e_a e_b),
+Their combination with the weight that minimises the squared error (Bates and Granger's),
+
+    w = (S_bb - S_sb) / (S_ss + S_bb - 2 S_sb),  S_ab = mean(e_a e_b),
 
 clipped to [0, 1], is fitted on the fold's validation missions, never on the test mission: the one-epoch
 forecast's on their every epoch, each later step's on their long outages under every noise draw, where the
 variance scales are fitted too (coverage.py). A validation mission holds few long outages (about 25 rows per
 step on a 320 s mission), too few for a weight per step and axis: the first version's step-1 weights, fitted on
 those rows alone, scored worse than the network alone on the same missions' every epoch (0.0594 against 0.0573
-m/s, the default run). So the moments S_ab are summed over the axes, the speed error being mostly along track,
-and over the WINDOW steps around each step. Its standard deviation is 1 before calibration, as the network's:
-the validation missions' RMS error per step and axis after it.
+m/s, the default run). So the moments S_ab are summed over the axes and over the WINDOW steps around each step.
+Its standard deviation is 1 before calibration, as the network's: the validation missions' RMS error per step
+and axis after it.
 """
 
 from __future__ import annotations
@@ -22,8 +28,9 @@ import numpy as np
 import pandas as pd
 
 from stbeamsnet.evaluation.coverage import table_steps
-from stbeamsnet.names import COMBINED, MA, MODEL, columns, std_columns, true_columns
+from stbeamsnet.names import COMBINED, MODEL, PARTNERS, TURNED, columns, std_columns, true_columns
 
+WEIGHT_KEYS = {COMBINED: "combination_weights", TURNED: "turn_weights"}  # where validation.json keeps each one's
 WINDOW = 5  # steps whose moments make one step's weight (2 either side; fewer at the ends)
 
 
@@ -34,17 +41,19 @@ def weight(e_s: np.ndarray, e_m: np.ndarray) -> float:
     return float(np.clip((mm - sm) / spread, 0.0, 1.0)) if spread > 0 else 0.5
 
 
-def errors(table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """Return the network's and MA's errors (N, 3) in a forecast table."""
+def errors(table: pd.DataFrame, partner: str) -> tuple[np.ndarray, np.ndarray]:
+    """Return the network's and the partner's errors (N, 3) in a forecast table."""
     truth = table[true_columns()].to_numpy(np.float64)
-    return table[columns(MODEL)].to_numpy(np.float64) - truth, table[columns(MA)].to_numpy(np.float64) - truth
+    return table[columns(MODEL)].to_numpy(np.float64) - truth, table[columns(partner)].to_numpy(np.float64) - truth
 
 
-def combination_weights(long: pd.DataFrame, one_epoch: tuple[np.ndarray, np.ndarray]) -> list[list[float]]:
-    """Return the network's weight (steps, 3) at each step 1..max of a long-outage table, the same on each axis:
-    step 1's from the one-epoch errors (network, MA; (N, 3) each), a later step's from the table's rows of the
-    WINDOW steps around it."""
-    e_s, e_m = errors(long)
+def combination_weights(
+    long: pd.DataFrame, one_epoch: tuple[np.ndarray, np.ndarray], name: str = COMBINED
+) -> list[list[float]]:
+    """Return the network's weight (steps, 3) in the combination `name` at each step 1..max of a long-outage table,
+    the same on each axis: step 1's from the one-epoch errors (network, partner; (N, 3) each), a later step's from
+    the table's rows of the WINDOW steps around it."""
+    e_s, e_m = errors(long, PARTNERS[name])
     step = table_steps(long)
     last = int(step.max())
     out = [weight(*one_epoch)]
@@ -54,13 +63,15 @@ def combination_weights(long: pd.DataFrame, one_epoch: tuple[np.ndarray, np.ndar
     return [[w] * 3 for w in out]
 
 
-def combine(table: pd.DataFrame, weights: list[list[float]]) -> pd.DataFrame:
-    """Return the table with the combined forecast's columns (and a standard deviation of 1) after the network's;
-    a row beyond the weights' steps takes the last step's."""
+def combine(table: pd.DataFrame, weights: list[list[float]], name: str = COMBINED) -> pd.DataFrame:
+    """Return the table with the combination `name`'s columns (and a standard deviation of 1) after the network's
+    and any combination before it; a row beyond the weights' steps takes the last step's."""
     w = np.asarray(weights, np.float64)
     w = w[np.minimum(table_steps(table), len(w)) - 1]
-    v = w * table[columns(MODEL)].to_numpy(np.float64) + (1 - w) * table[columns(MA)].to_numpy(np.float64)
-    added = pd.DataFrame(np.column_stack([v, np.ones_like(v)]), columns=columns(COMBINED) + std_columns(COMBINED))
-    at = list(table.columns).index(std_columns(MODEL)[-1] if std_columns(MODEL)[-1] in table else columns(MODEL)[-1])
+    partner = table[columns(PARTNERS[name])].to_numpy(np.float64)
+    v = w * table[columns(MODEL)].to_numpy(np.float64) + (1 - w) * partner
+    added = pd.DataFrame(np.column_stack([v, np.ones_like(v)]), columns=columns(name) + std_columns(name))
+    ends = [c for m in (MODEL, *PARTNERS) for c in (columns(m)[-1], std_columns(m)[-1]) if c in table]
+    at = max(list(table.columns).index(c) for c in ends)
     left, right = table.iloc[:, : at + 1], table.iloc[:, at + 1 :]
     return pd.concat([left.reset_index(drop=True), added, right.reset_index(drop=True)], axis=1)

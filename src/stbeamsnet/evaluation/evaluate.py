@@ -30,10 +30,13 @@ from stbeamsnet.names import (
     ENSEMBLE,
     KF,
     MA,
+    MA_TURN,
     MODEL,
+    NETWORKS,
     ORACLE,
     PAPER,
     SEEDED,
+    TURNED,
     columns,
     methods_of,
     run_name,
@@ -85,7 +88,7 @@ def read_fold(folder: Path, fold: str, seeds: list[int], paper_seeds: list[int])
             if seeded in methods_of(group[0]):
                 stacked[seeded] = np.stack([t[columns(seeded)].to_numpy() for t in group])
     networks = {MODEL: stacked[MODEL][0], ENSEMBLE: stacked[MODEL].mean(axis=0)}
-    networks.update({m: stacked[m][0] for m in (COMBINED, PAPER) if m in stacked})
+    networks.update({m: stacked[m][0] for m in (COMBINED, TURNED, PAPER) if m in stacked})
     parts = [base[KEYS + true_columns()]]
     parts += [pd.DataFrame(v, columns=columns(m)) for m, v in networks.items()]
     parts += [base[columns(m)] for m in methods_of(base) if m not in SEEDED[MODEL]]
@@ -256,9 +259,9 @@ def validation_summary(folder: Path, folds: list[str], seeds: list[int], paper_s
             missions |= set(scores["missions"])
             steps = scores["horizon"]["steps"]
             # The run's network, and MA once per fold and seed: beside the configured model's runs.
-            kept = [*SEEDED[MODEL], MA, KF] if network == MODEL else [network]
+            kept = [*SEEDED[MODEL], MA, KF, MA_TURN] if network == MODEL else [network]
             for method in kept:
-                if method not in scores["rmse_mps"]:  # KF, COMBINED: runs scored before they were methods
+                if method not in scores["rmse_mps"]:  # KF, COMBINED, MA_TURN: runs scored before they were methods
                     continue
                 one.setdefault(method, []).append(scores["rmse_mps"][method])
                 long.setdefault(method, []).append(np.square(scores["horizon"]["rmse_mps"][method]))
@@ -323,7 +326,7 @@ def evaluate_horizon(
     `nav_frame`: the GT attitude is exact (simulated missions), so the horizontal position error is meaningful.
     """
     read = {f: read_horizon(horizon_dir, f, seeds, paper_seeds) for f in folds}
-    first = (MODEL, ENSEMBLE, COMBINED, PAPER)
+    first = NETWORKS
     order = [*first] + [m for m in next(iter(read.values())) if m not in first]
     methods = [m for m in order if m in next(iter(read.values()))]
     pooled = {

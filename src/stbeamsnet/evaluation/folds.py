@@ -28,18 +28,19 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import Fold, fold_samples, newest_imu
 from stbeamsnet.errors import ConfigError
-from stbeamsnet.evaluation.combination import combination_weights, combine
+from stbeamsnet.evaluation.combination import WEIGHT_KEYS, combination_weights, combine
 from stbeamsnet.evaluation.coverage import calibrate, variance_scales
 from stbeamsnet.evaluation.forecasts import draw_predictions, horizon_table, table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.evaluation.kalman import KalmanFilter, fit_kalman, measurement_variance
 from stbeamsnet.evaluation.metrics import speed_metrics
+from stbeamsnet.evaluation.turn import TurnModel, can_fit, fit_turn
 from stbeamsnet.io import atomic_file, write_json
 from stbeamsnet.model.export import export_onnx, export_torchscript, input_ranges
 from stbeamsnet.model.network import ModelConfig, check_config, raw_channels
 from stbeamsnet.model.settings import TrainConfig
 from stbeamsnet.model.training import fit, forecast
-from stbeamsnet.names import COMBINED, KF, MA, MODEL, run_name
+from stbeamsnet.names import KF, MA, MA_TURN, MODEL, PARTNERS, run_name
 
 
 @dataclass(frozen=True)
@@ -162,9 +163,10 @@ def run_fold(
         noise=run.noise,
     )
     kf = fold_kalman(samples, run, stats)
+    turn = fold_turn(samples, run)
     with one_thread():
-        validation, scales = validation_scores(module, samples, run, val_s, kf)
-    table = draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method, kf)
+        validation, scales = validation_scores(module, samples, run, val_s, kf, turn)
+    table = draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn)
     table = calibrate(combined(table, validation), scales)
     with atomic_file(outputs.forecasts) as f:
         table.to_csv(f, index=False, float_format="%.6f")
@@ -174,7 +176,9 @@ def run_fold(
     with one_thread():
         if outputs.horizon is not None:
             mission = newest_imu(select(samples, samples["mission"] == fold.test), run.imu_len)
-            long = horizon_table(module, mission, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf)
+            long = horizon_table(
+                module, mission, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn
+            )
             long = calibrate(combined(long, validation), scales)
             with atomic_file(outputs.horizon) as f:
                 long.to_csv(f, index=False, float_format="%.6f")
@@ -224,25 +228,42 @@ def fold_kalman(samples: dict, run: FoldRun, stats: dict) -> KalmanFilter:
     return fit_kalman(fit, run.noise, stats.get("axes", (1.0, 1.0, 1.0)), run.window, run.horizon_s, period_s)
 
 
-def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, kf: KalmanFilter) -> tuple[dict, dict]:
-    """Return the validation missions' scores that choose between configurations: the network's and MA's speed
-    RMSE [m/s] at every validation epoch, every method's speed RMSE per step of their long outages, the Kalman
-    filter's constants, a configured run's ST-BeamsNet + MA weights (evaluation/combination.py); and the variance
-    scales (coverage.variance_scales) that calibrate the test forecasts."""
+def fold_turn(samples: dict, run: FoldRun) -> TurnModel | None:
+    """Return MA-turn fitted on the fold's fit missions (evaluation/turn.py) for a configured run whose IMU window
+    holds two intervals or more; None otherwise (the paper setup's: one interval), and then no combination."""
+    if run.method != MODEL or not can_fit(run.imu_len, run.window):
+        return None
+    return fit_turn(newest_imu(select(samples, np.isin(samples["mission"], run.fold.fit)), run.imu_len), run.window)
+
+
+def validation_scores(
+    module, samples: dict, run: FoldRun, val_s: dict, kf: KalmanFilter, turn: TurnModel | None = None
+) -> tuple[dict, dict]:
+    """Return the validation missions' scores that choose between configurations: the network's, MA's, the Kalman
+    filter's (and MA-turn's) speed RMSE [m/s] at every validation epoch, every method's speed RMSE per step of their
+    long outages, the Kalman filter's constants, a configured run's MA-turn slopes and its combinations' weights
+    (evaluation/combination.py); and the variance scales (coverage.variance_scales) that calibrate the test
+    forecasts."""
     missions = np.isin(samples["mission"], run.fold.val)
     long = newest_imu(select(samples, missions), run.imu_len)
-    table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf)
+    table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn)
+    batch = {"imu": val_s["imu"], "dvl_past": val_s["dvl_past"]}
     one_epoch = {
         run.method: forecast(module, val_s["imu"], val_s["dvl_past"]),
         MA: val_s["dvl_past"].mean(axis=1),
-        KF: kf({"imu": val_s["imu"], "dvl_past": val_s["dvl_past"]}),
+        KF: kf(batch),
+        **({MA_TURN: turn(batch)} if turn is not None else {}),
     }
-    weights = None
-    if run.method == MODEL:  # ST-BeamsNet + MA: its weights fitted here, its one-epoch score on the rows they saw
-        weights = combination_weights(table, (one_epoch[MODEL] - val_s["target"], one_epoch[MA] - val_s["target"]))
-        table = combine(table, weights)
-        w = np.asarray(weights[0])
-        one_epoch[COMBINED] = w * one_epoch[MODEL] + (1 - w) * one_epoch[MA]
+    weights = {}
+    if run.method == MODEL:  # the combinations: their weights fitted here, their one-epoch scores on the rows they saw
+        for name, partner in PARTNERS.items():
+            if partner not in one_epoch:  # MA-turn: not with a one-interval IMU window
+                continue
+            errors = (one_epoch[MODEL] - val_s["target"], one_epoch[partner] - val_s["target"])
+            weights[name] = combination_weights(table, errors, name)
+            table = combine(table, weights[name], name)
+            w = np.asarray(weights[name][0])
+            one_epoch[name] = w * one_epoch[MODEL] + (1 - w) * one_epoch[partner]
     curves = horizon_metrics(table, nav_frame=False)
     scales = variance_scales(table)
     rmse = {m: speed_metrics(val_s["target"], v)["rmse"] for m, v in one_epoch.items()}
@@ -257,15 +278,18 @@ def validation_scores(module, samples: dict, run: FoldRun, val_s: dict, kf: Kalm
         "kf": kf.as_dict(),
         "variance_scales": scales,
     }
-    if weights is not None:
-        scores["combination_weights"] = weights
+    if turn is not None:
+        scores["ma_turn"] = turn.as_dict()
+    scores.update({WEIGHT_KEYS[name]: w for name, w in weights.items()})
     return scores, scales
 
 
 def combined(table: pd.DataFrame, validation: dict) -> pd.DataFrame:
-    """Return a configured run's table with ST-BeamsNet + MA added by the validation missions' weights."""
-    weights = validation.get("combination_weights")
-    return combine(table, weights) if weights is not None else table
+    """Return a configured run's table with the combinations added by the validation missions' weights."""
+    for name, key in WEIGHT_KEYS.items():
+        if key in validation:
+            table = combine(table, validation[key], name)
+    return table
 
 
 def sigma_meta(scales: dict, run: FoldRun) -> dict:

@@ -19,7 +19,8 @@ from stbeamsnet.evaluation.baselines import BASELINES, Forecaster
 from stbeamsnet.evaluation.horizon import long_outages, oracle
 from stbeamsnet.evaluation.kalman import KalmanFilter, measurement_variance
 from stbeamsnet.evaluation.metrics import speed_metrics
-from stbeamsnet.names import KF, MA, MODEL, ORACLE, columns, methods_of, std_columns, true_columns
+from stbeamsnet.evaluation.turn import TurnModel
+from stbeamsnet.names import KF, MA, MA_TURN, MODEL, ORACLE, columns, methods_of, std_columns, true_columns
 from stbeamsnet.recursion import outage_steps, recursion
 
 
@@ -32,11 +33,17 @@ def network(module) -> Forecaster:
 
 
 def forecasters(
-    module, test: dict, step: np.ndarray, name: str = MODEL, kf: KalmanFilter | None = None
+    module,
+    test: dict,
+    step: np.ndarray,
+    name: str = MODEL,
+    kf: KalmanFilter | None = None,
+    turn: TurnModel | None = None,
 ) -> dict[str, Forecaster]:
     """Return every method as a forecaster of the scored samples: the network (as `name`) first, the baselines,
-    the Kalman filter when given, the oracle last."""
-    return {name: network(module), **BASELINES, **({KF: kf} if kf is not None else {}), ORACLE: oracle(test, step)}
+    the Kalman filter and MA-turn when given, the oracle last."""
+    fitted = {**({KF: kf} if kf is not None else {}), **({MA_TURN: turn} if turn is not None else {})}
+    return {name: network(module), **BASELINES, **fitted, ORACLE: oracle(test, step)}
 
 
 def method_runs(
@@ -46,11 +53,12 @@ def method_runs(
     name: str = MODEL,
     kf: KalmanFilter | None = None,
     noise: NoiseConfig | None = None,
+    turn: TurnModel | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Return every method's forecasts (N, 3) of the test samples, the network first and the oracle last, and the
     standard deviation (N, 3) of those that give one, before calibration (evaluation/coverage.py):
     - the network: 1, so that calibration makes it the validation missions' RMS error per step and axis;
-    - MA: the noise model's and the past vectors' spread, sqrt((R + var(past)) / n);
+    - MA and MA-turn: the noise model's and the past vectors' spread, sqrt((R + var(past)) / n);
     - the Kalman filter: its own variance.
 
     Samples of consecutive epochs form one outage, forecast recursively; `step` (each sample's step in
@@ -59,11 +67,11 @@ def method_runs(
     step = outage_steps(test["mission"], test["epoch"]) if step is None else step
     r = measurement_variance(noise or NoiseConfig())
     forecasts, stds = {}, {}
-    for method, f in forecasters(module, test, step, name, kf).items():
+    for method, f in forecasters(module, test, step, name, kf, turn).items():
         forecasts[method], history = recursion(f, test["imu"], test["dvl_past"], step)
         if method == name:
             stds[method] = np.ones_like(forecasts[method])
-        elif method == MA:
+        elif method in (MA, MA_TURN):
             stds[method] = np.sqrt((r + history.var(axis=1)) / history.shape[1])
         elif method == KF:
             stds[method] = np.sqrt(f.variance({"dvl_past": history, "step": step}))
@@ -101,12 +109,13 @@ def draw_predictions(
     seed: int,
     name: str = MODEL,
     kf: KalmanFilter | None = None,
+    turn: TurnModel | None = None,
 ) -> pd.DataFrame:
     """Return the predictions table of every method under each noise draw, one after the other, with a draw column."""
     drawn = noise_draws(test, noise, draws, seed)
     every, step = stacked(drawn, outage_steps(test["mission"], test["epoch"]))
     draw = np.repeat(np.arange(len(drawn)), len(test["t_s"]))
-    return predictions_table(every, *method_runs(module, every, step, name, kf, noise), draw=draw)
+    return predictions_table(every, *method_runs(module, every, step, name, kf, noise, turn), draw=draw)
 
 
 def predictions_table(
@@ -134,6 +143,7 @@ def horizon_table(
     seed: int = 0,
     name: str = MODEL,
     kf: KalmanFilter | None = None,
+    turn: TurnModel | None = None,
 ) -> pd.DataFrame:
     """Return every method's forecasts of one mission's long outages: one row per noise draw, outage and step
     (1..max_s), with the interval, the GT attitude and the true vector of each step.
@@ -143,7 +153,7 @@ def horizon_table(
     outages = long_outages(mission_samples, max_s)
     drawn = noise_draws(outages, noise, draws, seed) if draws > 1 else [outages]
     every, step = stacked(drawn, outages["step"])
-    forecasts = predictions_table(every, *method_runs(module, every, step, name, kf, noise))
+    forecasts = predictions_table(every, *method_runs(module, every, step, name, kf, noise, turn))
     roll, pitch, yaw = every["attitude"].T
     front = pd.DataFrame(
         {

@@ -10,6 +10,8 @@ Newey-West (HAC) variance of that mean computed within each mission, whose epoch
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 
 CI_LEVEL = 0.95
@@ -53,14 +55,17 @@ def compare(
 
     `sq_errors[m]` is (S_m, R) over the same R rows for every method. Every method sees the same
     resampled clusters in a replicate, so the improvement's CI carries their shared difficulty; a method's
-    seeds are resampled on top.
+    seeds are resampled on top, by a generator of its own name, so that a method added or removed changes no
+    other method's interval.
     """
     clusters = resample_weights(int(cluster.max()) + 1, reps, rng)
+    key = int(rng.integers(2**32))
     replicates, out = {}, {}
     for m, e in sq_errors.items():
         sums, counts = cluster_sums(e, cluster)
         n_seeds = len(sums)
-        seeds = resample_weights(n_seeds, reps, rng) if n_seeds > 1 else np.ones((reps, 1))
+        own = np.random.default_rng([key, zlib.crc32(m.encode())])
+        seeds = resample_weights(n_seeds, reps, own) if n_seeds > 1 else np.ones((reps, 1))
         replicates[m] = bootstrap_rmse(sums, counts, clusters, seeds)
         out[m] = {"rmse": float(np.sqrt(sums.sum() / (counts.sum() * n_seeds))), "rmse_ci": interval(replicates[m])}
     ref = replicates[reference]

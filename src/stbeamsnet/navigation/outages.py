@@ -35,9 +35,11 @@ from stbeamsnet.names import (
     INS,
     KF,
     MA,
+    MA_TURN,
     MODEL,
     PAPER,
     SEEDED,
+    TURNED,
     columns,
     run_name,
     std_columns,
@@ -291,7 +293,7 @@ def navigation(
                 raise InputError(f"{scores_path}: no Kalman filter constants; rerun the train stage")
             kf = KalmanFilter.from_dict(constants)
             seeded = [m for m in SEEDED[network] if set(std_columns(m)) <= set(table.columns)]
-            methods = seeded if i > 0 else [*seeded, MA]
+            methods = seeded if i > 0 else [*seeded, *(m for m in (MA, MA_TURN) if set(std_columns(m)) <= set(table))]
             path = Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet"
             *gt, turned = gt_track(path)
             if turned and i == 0:
@@ -319,7 +321,7 @@ def add_tracks(pooled: dict[str, list[dict]], out: dict, truth: np.ndarray) -> N
 def pooled_scores(pooled: dict[str, list[dict]], outage_s: tuple[int, ...]) -> dict:
     """Return the outage lengths, the steps and every track's `track_scores` over all its outages, in report order."""
     merged = {t: {k: np.concatenate([v[k] for v in parts]) for k in parts[0]} for t, parts in pooled.items()}
-    order = [m for m in (MODEL, COMBINED, PAPER, MA, INS, DVL) if m in merged]
+    order = [m for m in (MODEL, COMBINED, TURNED, PAPER, MA, MA_TURN, INS, DVL) if m in merged]
     return {
         "outage_s": list(outage_s),
         "steps": list(range(1, merged[INS]["error"].shape[1] + 1)),

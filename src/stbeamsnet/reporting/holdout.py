@@ -30,8 +30,8 @@ def markdown(result: dict) -> str:
         f"{result['commit']}), levelled with the IMU axes' signs the development missions chose "
         f"({label(result['levelling_axes'])}): {sum(m['outage_epochs'] for m in result['missions'].values())} "
         f"outage epochs under {result['noise_draws']} noise draws. ST-BeamsNet pools every fold x seed model; "
-        "the ensemble is the mean forecast of all of them; the INS/DVL KF and ST-BeamsNet + MA pool every "
-        "configured run's, each with the constants and weights that run fitted.",
+        "the ensemble is the mean forecast of all of them; the INS/DVL KF, MA-turn and ST-BeamsNet + MA-turn pool "
+        "every configured run's, each with the constants and weights that run fitted.",
         "",
         f"**Rule: {RULE}.** `make holdout` after `make repro`.",
         "",

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from stbeamsnet.names import COMBINED, ENSEMBLE, MA, MODEL, NETWORKS, ORACLE, PAPER, label
+from stbeamsnet.names import MA, MODEL, NETWORKS, ORACLE, label
 from stbeamsnet.reporting.numbers import GAIN_DECIMALS, RATIO_DECIMALS, fmt, methods
 from stbeamsnet.reporting.render import Block, heading, image, table, text
 
@@ -134,7 +134,7 @@ def section(metrics: dict, figure: Path | None) -> list[Block]:
     )
     if figure is not None:
         blocks.append(image(figure, "Improvement over MA on each test mission, with its 95 % confidence interval."))
-    shown = [m for m in (MODEL, ENSEMBLE, COMBINED, PAPER) if m in overall]
+    shown = [m for m in NETWORKS if m in overall]
     header = ["test mission"]
     for m in shown:
         header += [f"{label(m)} vs MA [%]", f"{label(m)} 95 % CI", f"{label(m)} DM p"]
