@@ -93,8 +93,8 @@ def dev(tmp_path_factory):
                     "ma_turn": TURN.as_dict(),
                     "combination_weights": W,
                     "turn_weights": W_TURN,
+                    "variance_scales": SCALES,
                 }
-                fitted["variance_scales"] = SCALES
                 scores.write_text(json.dumps(fitted))
     return root, Development(
         seed=42,

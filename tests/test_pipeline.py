@@ -78,11 +78,8 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
         == set(metrics["verdict"]["overall"])
         == set(metrics["paper_protocol"]["overall"])
     )
-    for network in (
-        "st_beamsnet",
-        "st_beamsnet_ma",
-        "st_beamsnet_turn",
-    ):  # one score per seed: the combination is of each seed's
+    # One score per seed: each combination is of each seed's network.
+    for network in ("st_beamsnet", "st_beamsnet_ma", "st_beamsnet_turn"):
         assert len(metrics["verdict"]["overall"][network]["per_seed_rmse"]) == len(seeds)
     # Every method with a standard deviation is scored on it, its coverage a share of the rows.
     sigma = metrics["uncertainty"]

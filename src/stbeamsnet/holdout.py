@@ -54,7 +54,6 @@ from stbeamsnet.holdout_scores import (
 )
 from stbeamsnet.io import atomic_dir, atomic_file, read_json, write_json
 from stbeamsnet.names import (
-    COMBINED,
     ENSEMBLE,
     KF,
     MA,
@@ -63,7 +62,6 @@ from stbeamsnet.names import (
     ORACLE,
     PAPER,
     PARTNERS,
-    TURNED,
     columns,
     methods_of,
     run_name,
@@ -238,10 +236,10 @@ def forecast_all(
             )
             f = TurnModel.from_dict(scores["ma_turn"])
             turn.append(np.asarray([recursive_forecast(f, d["imu"], d["dvl_past"], step) for d in cut]))
-            partners = {COMBINED: out[MA][0], TURNED: turn[-1]}
-            for name, weights in ((n, scores[WEIGHT_KEYS[n]]) for n in PARTNERS):
-                w = np.asarray(weights)[np.minimum(step, len(weights) - 1)]
-                combined[name].append(w * v + (1 - w) * partners[name])
+            partner = {MA: out[MA][0], MA_TURN: turn[-1]}
+            for name, key in WEIGHT_KEYS.items():
+                w = np.asarray(scores[key])[np.minimum(step, len(scores[key]) - 1)]  # step: 0 at an outage's first
+                combined[name].append(w * v + (1 - w) * partner[PARTNERS[name]])
         combos = {name: np.asarray(v) for name, v in combined.items()}
         out = {**{m: out[m] for m in (MODEL, ENSEMBLE)}, **combos, **out, KF: np.asarray(kf), MA_TURN: np.asarray(turn)}
     return test, out

@@ -130,7 +130,7 @@ def test_the_validation_scores_read_the_validation_mission_alone(tmp_path):
     fit, val_cut = (newest_imu(s, 2 * WINDOW) for s in fold_samples(clean, fold, "all")[:2])
     assert turn == fit_turn(fit, WINDOW) and turn.sway_m != 0
     assert scores["rmse_mps"]["ma_turn"] == pytest.approx(speed_metrics(val["target"], turn(val_cut))["rmse"], 1e-12)
-    w = np.asarray(scores["combination_weights"])  # ST-BeamsNet + MA-turn's weights: of the validation mission too
+    w = np.asarray(scores["combination_weights"])  # ST-BeamsNet + MA's weights: of the validation mission too
     assert w.shape == (30, 3) and ((0 <= w) & (w <= 1)).all()
     w_turn = np.asarray(scores["turn_weights"])  # ST-BeamsNet + MA-turn's, from MA-turn's errors
     assert w_turn.shape == (30, 3) and ((0 <= w_turn) & (w_turn <= 1)).all() and not np.array_equal(w, w_turn)

@@ -294,11 +294,11 @@ def navigation(
             kf = KalmanFilter.from_dict(constants)
             seeded = [m for m in SEEDED[network] if set(std_columns(m)) <= set(table.columns)]
             methods = seeded if i > 0 else [*seeded, *(m for m in (MA, MA_TURN) if set(std_columns(m)) <= set(table))]
-            path = Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet"
-            *gt, turned = gt_track(path)
+            ingested = Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet"
+            *gt, turned = gt_track(ingested)
             if turned and i == 0:
                 swapped.append(fold)
-            out, truth = mission_tracks(table, samples, gt, kf, methods, offsets, read_gt_attitude(path))
+            out, truth = mission_tracks(table, samples, gt, kf, methods, offsets, read_gt_attitude(ingested))
             if i > 0:
                 out = {m: out[m] for m in seeded}
             elif plan is None:
