@@ -20,6 +20,7 @@ from stbeamsnet.config import load_params
 from stbeamsnet.data.samples import load, select
 from stbeamsnet.data.split import newest_imu, read_folds
 from stbeamsnet.evaluation.combination import WINDOW, weight
+from stbeamsnet.evaluation.folds import combined
 from stbeamsnet.evaluation.forecasts import horizon_table
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.evaluation.turn import TurnModel
@@ -34,8 +35,9 @@ def norm(v: np.ndarray) -> np.ndarray:
     return np.linalg.norm(v, axis=1)
 
 
-def validation_tables(root: Path, params: dict, seed: int) -> pd.DataFrame:
-    """Return every fold's validation missions' long-outage table of the first seed's run, with a fold column."""
+def validation_tables(root: Path, params: dict, seed: int, noise=None, draws: int = 1) -> pd.DataFrame:
+    """Return every fold's validation missions' long-outage table of the first seed's run, with a fold column: the
+    vectors before each outage clean, or under `draws` draws of `noise` (the train stage's validation tables')."""
     paths = params["paths"]
     samples = load(root / paths["dataset"] / "samples.npz")
     out = []
@@ -46,8 +48,8 @@ def validation_tables(root: Path, params: dict, seed: int) -> pd.DataFrame:
             raise SystemExit(f"{name}: no MA-turn in its validation scores: rerun the train stage (dvc repro)")
         kf, turn = KalmanFilter.from_dict(scores["kf"]), TurnModel.from_dict(scores["ma_turn"])
         val = newest_imu(select(samples, np.isin(samples["mission"], fold.val)), module.hparams.imu_len)
-        table = horizon_table(module, val, params["horizon"]["max_s"], None, 1, 0, MODEL, kf, turn)
-        out.append(table.assign(fold=name))
+        table = horizon_table(module, val, params["horizon"]["max_s"], noise, draws, params["seed"], MODEL, kf, turn)
+        out.append(combined(table, scores).assign(fold=name))
         print(f"{name}: validation missions {', '.join(fold.val)}, MA-turn sway {turn.sway_m:.2f} m", flush=True)
     return pd.concat(out, ignore_index=True)
 

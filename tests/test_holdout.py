@@ -63,6 +63,7 @@ W = [[0.25, 0.5, 0.75]]  # ST-BeamsNet + MA's weights of the network at step 1, 
 W_TURN = [[0.6, 0.7, 0.8]]  # ST-BeamsNet + MA-turn's
 TURN = TurnModel(sway_m=-3.0, heave_m=-2.0, per=100)  # a run's fitted MA-turn
 SCALES = {"st_beamsnet": [[4.0, 4.0, 9.0]], "ma": [[2.0, 2.0, 2.0]]}  # the variance scales, at step 1 and on
+DOF = {"st_beamsnet": [[5.0, 6.0, 7.0]], "ma": [[9.0, 9.0, 9.0]]}  # their degrees of freedom
 SETUPS = [
     ("configured", 42, ModelConfig(D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=False), 2),
     ("paper", 7, ModelConfig(gamma=20, D=8, h=2, ffe=16, b=1, k=1, integrals=False, rotation=False, levelled=True), 2),
@@ -94,6 +95,7 @@ def dev(tmp_path_factory):
                     "combination_weights": W,
                     "turn_weights": W_TURN,
                     "variance_scales": SCALES,
+                    "variance_dof": DOF,
                 }
                 scores.write_text(json.dumps(fitted))
     return root, Development(
@@ -382,7 +384,7 @@ def test_a_missing_model_is_named_in_one_line(dev):
 def test_validation_scores_without_what_the_holdout_needs_are_named_in_one_line(dev, tmp_path):
     _, development = dev
     models = trained_models(development)
-    for missing in ("variance_scales", "ma_turn", "turn_weights"):  # what older train stages wrote
+    for missing in ("variance_scales", "variance_dof", "ma_turn", "turn_weights"):  # what older train stages wrote
         for fold in FOLDS:
             scores = json.loads((development.validation_dir / fold / "seed42.validation.json").read_text())
             del scores[missing]
@@ -390,8 +392,8 @@ def test_validation_scores_without_what_the_holdout_needs_are_named_in_one_line(
         with pytest.raises(InputError) as err:
             fitted_beside(replace(development, validation_dir=tmp_path / missing), models)
         assert str(err.value) == (
-            f"{tmp_path / missing / FOLDS[0] / 'seed42.validation.json'}: no Kalman filter, MA-turn, combination fit "
-            "or variance scales: written by an older train stage"
+            f"{tmp_path / missing / FOLDS[0] / 'seed42.validation.json'}: no Kalman filter, MA-turn, combination fit, "
+            "variance scales or their degrees of freedom: written by an older train stage"
         )
 
 

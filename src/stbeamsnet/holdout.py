@@ -63,6 +63,7 @@ from stbeamsnet.names import (
     PAPER,
     PARTNERS,
     columns,
+    dof_columns,
     methods_of,
     run_name,
     std_columns,
@@ -147,10 +148,10 @@ def fitted_beside(dev: Development, models: list[tuple[str, str, Path]]) -> list
         if not path.is_file():
             raise InputError(f"{path}: missing validation scores of {name}; run `dvc repro` first")
         scores = read_json(path)
-        if not {"kf", "ma_turn", *WEIGHT_KEYS.values(), "variance_scales"} <= set(scores):
+        if not {"kf", "ma_turn", *WEIGHT_KEYS.values(), "variance_scales", "variance_dof"} <= set(scores):
             raise InputError(
-                f"{path}: no Kalman filter, MA-turn, combination fit or variance scales: written by an older train "
-                "stage"
+                f"{path}: no Kalman filter, MA-turn, combination fit, variance scales or their degrees of freedom: "
+                "written by an older train stage"
             )
         out.append(scores)
     return out
@@ -247,7 +248,7 @@ def forecast_all(
 
 def one_method(table: pd.DataFrame, method: str) -> pd.DataFrame:
     """Return a long-outage table's rows with their outage, step, interval and truth, and one method's forecast."""
-    forecasts = {c for m in methods_of(table) for c in columns(m) + std_columns(m)}
+    forecasts = {c for m in methods_of(table) for c in columns(m) + std_columns(m) + dof_columns(m)}
     return table[[c for c in table.columns if c not in forecasts] + columns(method)]
 
 
@@ -282,7 +283,7 @@ def horizon_all(
         if scores is not None:
             for name in PARTNERS:
                 table = combine(table, scores[WEIGHT_KEYS[name]], name)
-            table = calibrate(table, scores["variance_scales"])
+            table = calibrate(table, scores["variance_scales"], scores["variance_dof"])
             whole.append((table, kf))
         kept = [method, *PARTNERS, KF, MA_TURN] if scores is not None else [method]
         if not tables:  # what no model changes: the baselines' and the oracle's forecasts, from the first model's

@@ -65,6 +65,12 @@ def std_columns(method: str) -> list[str]:
     return [f"{method}_s{a[1]}" for a in AXES]
 
 
+def dof_columns(method: str) -> list[str]:
+    """Return the columns of a method's forecast degrees of freedom per axis (evaluation/coverage.py): <method>_nx,
+    _ny, _nz."""
+    return [f"{method}_n{a[1]}" for a in AXES]
+
+
 def methods_of(table: pd.DataFrame) -> list[str]:
     """Return the method names of a forecast table, in column order."""
     return [c[:-3] for c in table.columns if c.endswith("_vx") and c != "vx_true"]

@@ -29,7 +29,7 @@ from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import Fold, fold_samples, newest_imu
 from stbeamsnet.errors import ConfigError
 from stbeamsnet.evaluation.combination import WEIGHT_KEYS, combination_weights, combine
-from stbeamsnet.evaluation.coverage import calibrate, variance_scales
+from stbeamsnet.evaluation.coverage import calibrate, variance_dof, variance_scales
 from stbeamsnet.evaluation.forecasts import draw_predictions, horizon_table, table_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.evaluation.kalman import KalmanFilter, fit_kalman, measurement_variance
@@ -167,7 +167,7 @@ def run_fold(
     with one_thread():
         validation, scales = validation_scores(module, samples, run, val_s, kf, turn)
     table = draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn)
-    table = calibrate(combined(table, validation), scales)
+    table = calibrate(combined(table, validation), scales, validation["variance_dof"])
     with atomic_file(outputs.forecasts) as f:
         table.to_csv(f, index=False, float_format="%.6f")
     metrics = table_metrics(pd.read_csv(outputs.forecasts).drop(columns="draw"))
@@ -179,7 +179,7 @@ def run_fold(
             long = horizon_table(
                 module, mission, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn
             )
-            long = calibrate(combined(long, validation), scales)
+            long = calibrate(combined(long, validation), scales, validation["variance_dof"])
             with atomic_file(outputs.horizon) as f:
                 long.to_csv(f, index=False, float_format="%.6f")
             curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
@@ -242,8 +242,8 @@ def validation_scores(
     """Return the validation missions' scores that choose between configurations: the network's, MA's, the Kalman
     filter's (and MA-turn's) speed RMSE [m/s] at every validation epoch, every method's speed RMSE per step of their
     long outages, the Kalman filter's constants, a configured run's MA-turn slopes and its combinations' weights
-    (evaluation/combination.py); and the variance scales (coverage.variance_scales) that calibrate the test
-    forecasts."""
+    (evaluation/combination.py); and the variance scales and their degrees of freedom (coverage.variance_scales,
+    coverage.variance_dof) that calibrate the test forecasts."""
     missions = np.isin(samples["mission"], run.fold.val)
     long = newest_imu(select(samples, missions), run.imu_len)
     table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn)
@@ -277,6 +277,7 @@ def validation_scores(
         },
         "kf": kf.as_dict(),
         "variance_scales": scales,
+        "variance_dof": variance_dof(table),
     }
     if turn is not None:
         scores["ma_turn"] = turn.as_dict()
