@@ -38,6 +38,7 @@ from stbeamsnet.holdout import (
     run_holdout,
     trained_models,
 )
+from stbeamsnet.holdout_scores import fold_nees_scales
 from stbeamsnet.io import write_json
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.settings import TrainConfig
@@ -304,6 +305,7 @@ def stage_layout(dev, scored, root: Path) -> tuple[list[tuple[pd.DataFrame, Kalm
             folds.append(f"run{i}_{mission}")
             (root / "horizon" / folds[-1]).mkdir(parents=True)
             rows.to_csv(root / "horizon" / folds[-1] / "seed42.csv", index=False)
+            rows.to_csv(root / "horizon" / folds[-1] / "seed42.validation.csv", index=False)  # calibrates on itself
             write_json(root / "validation" / folds[-1] / "seed42.validation.json", {"kf": kf.as_dict()})
     return runs, folds
 
@@ -331,11 +333,21 @@ def test_the_holdout_navigates_each_configured_runs_outages_as_the_navigate_stag
     )
     for track, v in tracks.items():
         for L in map(str, OUTAGE_S):
-            for key in ("final_m", "rms_m", "final_pct", "velocity_rmse_mps", "nees"):
+            for key in ("final_m", "rms_m", "final_pct", "velocity_rmse_mps"):
                 assert v[L][key] == pytest.approx(stage["tracks"][track][L][key], rel=1e-9), (track, L, key)
+            # No navigation.json beside this development side: the hold-out's covariance as the EKF gives it.
+            assert v[L]["nees"] == pytest.approx(stage["tracks"][track][L]["nees_raw"], rel=1e-9)
+            # The stage calibrated each track's covariance on these same outages: its mean NEES is 2 at each step.
+            assert stage["tracks"][track][L]["nees"] == pytest.approx(2.0, rel=1e-9)
             assert v[L]["outages"] == 12 * DRAWS * len(FOLDS)  # every outage, draw and run
     assert tracks["dvl"]["10"]["final_m"] < 0.2 * tracks["ins"]["10"]["final_m"]  # the true DVL's floor
     assert result["navigation"]["folds"] is None  # no navigate stage ran beside this development side
+    assert result["navigation"]["nees_calibrated"] is False
+    # With the stage's navigation.json, each run takes its own fold's scales; one the stage did not score is named.
+    write_json(tmp_path / "navigation.json", {"nees_scales": stage["nees_scales"]})
+    assert fold_nees_scales(tmp_path / "navigation.json", folds[::-1]) == [stage["nees_scales"][f] for f in folds[::-1]]
+    with pytest.raises(InputError, match=r"navigation.json: no NEES scales of fold Trajectory9; rerun the navigate"):
+        fold_nees_scales(tmp_path / "navigation.json", [folds[0], "Trajectory9"])
     assert result["navigation"]["gt_clock"] is None  # this development side names no ingested missions
 
 

@@ -104,6 +104,12 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     assert nav["tracks"]["dvl"][longest]["final_m"] < 0.2 * nav["tracks"]["ins"][longest]["final_m"]
     for network in ("st_beamsnet", "st_beamsnet_ma", "st_beamsnet_turn"):
         assert nav["tracks"][network][longest]["outages"] == len(seeds) * nav["tracks"]["ins"][longest]["outages"]
+    # Each fold's position covariance scaled per step and track, by its validation missions' tracks.
+    assert sorted(nav["nees_scales"]) == sorted(folds)
+    for scales in nav["nees_scales"].values():
+        assert set(scales) == set(tracks)
+        assert all(len(s) == params["horizon"]["max_s"] and min(s) > 0 for s in scales.values())
+    assert all("nees_raw" in v[longest] for v in nav["tracks"].values())
     report = (project / "reports/report.md").read_text()
     assert "## Noise floor" in report and "## Longer outages" in report and "## What the error costs" in report
     assert "## How sure each forecast is" in report and "figures/reliability.png" in report

@@ -48,6 +48,7 @@ from stbeamsnet.holdout_scores import (
     fold_figures,
     fold_horizon,
     fold_navigation,
+    fold_nees_scales,
     horizon_scores,
     navigation_scores,
     score,
@@ -357,8 +358,11 @@ def run_holdout(
     if dev.ingested_dir is not None:  # every development mission; none is the hold-out's
         bound = navigate.max_clock_offset_s
         offsets, clocks = offsets_without(fold_offsets(dev.ingested_dir, bound), "", bound)
-    navigation = navigation_scores(runs, samples, Path(cfg.dir) / "ingested", navigate.outage_s, offsets)
+    run_folds = [name.split("/")[0] for (_, name, _), f in zip(models, fits) if f is not None]  # horizon_all's runs
+    scales = fold_nees_scales(dev.navigation, run_folds)
+    navigation = navigation_scores(runs, samples, Path(cfg.dir) / "ingested", navigate.outage_s, offsets, scales)
     navigation["gt_clock"] = clocks
+    navigation["nees_calibrated"] = scales is not None  # the folds' position covariance scales, when navigation.json
     navigation["folds"] = fold_navigation(dev.navigation)  # for comparison only
     result = {
         "rule": RULE,

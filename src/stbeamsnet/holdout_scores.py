@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from stbeamsnet.errors import InputError
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.evaluation.metrics import speed_metrics
@@ -19,6 +20,7 @@ from stbeamsnet.navigation.clocks import ClockOffsets
 from stbeamsnet.navigation.outages import (
     AS_STAMPED,
     add_tracks,
+    calibrated,
     gt_track,
     mission_tracks,
     pooled_scores,
@@ -32,20 +34,23 @@ def navigation_scores(
     ingested_dir: Path,
     outage_s: tuple[int, ...],
     offsets: ClockOffsets = AS_STAMPED,
+    scales: list[dict[str, list[float]]] | None = None,
 ) -> dict:
     """Return the navigate stage's scores (navigation/outages.py) of the hold-out's long outages: every configured
     run's EKF through every outage of every mission, unaided, aided by each method with its standard deviation and
     by the true DVL, against the GT position read `offsets` later; every track pools all the runs, each with the
-    filter it fitted."""
+    filter it fitted and, with `scales` (per run: its fold's navigation.json `nees_scales`), the position
+    covariance its fold calibrated."""
     pooled: dict[str, list[dict]] = {}
-    for table, kf in runs:
+    for k, (table, kf) in enumerate(runs):
+        fold_scales = None if scales is None else {t: np.asarray(s) for t, s in scales[k].items()}
         methods = [m for m in (*SEEDED[MODEL], MA, MA_TURN) if set(std_columns(m)) <= set(table.columns)]
         for mission, rows in table.groupby("mission", sort=False):
             path = Path(ingested_dir) / f"{mission}.parquet"
             t_s, lla, _ = gt_track(path)
             rows = rows.reset_index(drop=True)
             out, truth = mission_tracks(rows, samples, (t_s, lla), kf, methods, offsets, read_gt_attitude(path))
-            add_tracks(pooled, out, truth)
+            add_tracks(pooled, calibrated(out, fold_scales), truth)
     return pooled_scores(pooled, outage_s)
 
 
@@ -54,6 +59,18 @@ def fold_navigation(navigation_path: Path | None) -> dict | None:
     if navigation_path is None or not Path(navigation_path).is_file():
         return None
     return read_json(navigation_path)["tracks"]
+
+
+def fold_nees_scales(navigation_path: Path | None, folds: list[str]) -> list[dict[str, list[float]]] | None:
+    """Return per run of `folds` its fold's position covariance scales (navigation.json `nees_scales`), None without
+    navigation.json; raise InputError where it has none (an older navigate stage) or not the fold's."""
+    if navigation_path is None or not Path(navigation_path).is_file():
+        return None
+    scales = read_json(navigation_path).get("nees_scales", {})
+    missing = [f for f in folds if f not in scales]
+    if missing:
+        raise InputError(f"{navigation_path}: no NEES scales of fold {missing[0]}; rerun the navigate stage")
+    return [scales[f] for f in folds]
 
 
 def horizon_scores(tables: dict[str, pd.DataFrame]) -> dict:

@@ -16,6 +16,7 @@ from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.evaluation.turn import TurnModel, fit_turn
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.settings import TrainConfig
+from stbeamsnet.names import columns, dof_columns, std_columns, true_columns
 from tables import mission_table
 
 MISSIONS = ["M1", "M2", "M3"]
@@ -62,7 +63,12 @@ def train_entries(
         )
         outputs = FoldOutputs.under(folder, _Paths, "M1", seed)
         outputs = FoldOutputs(
-            outputs.model_dir, outputs.forecasts, outputs.metrics, None, outputs.validation if validation else None
+            outputs.model_dir,
+            outputs.forecasts,
+            outputs.metrics,
+            None,
+            outputs.validation if validation else None,
+            outputs.validation_horizon if validation else None,
         )
         run_fold(samples, run, stats, outputs, track=None, progress=False)
         out[seed] = outputs
@@ -134,3 +140,11 @@ def test_the_validation_scores_read_the_validation_mission_alone(tmp_path):
     assert w.shape == (30, 3) and ((0 <= w) & (w <= 1)).all()
     w_turn = np.asarray(scores["turn_weights"])  # ST-BeamsNet + MA-turn's, from MA-turn's errors
     assert w_turn.shape == (30, 3) and ((0 <= w_turn) & (w_turn <= 1)).all() and not np.array_equal(w, w_turn)
+    # The validation mission's long outages, calibrated on themselves: what the navigate stage calibrates with.
+    long = pd.read_csv(a.validation_horizon)
+    assert a.validation_horizon.read_text() == b.validation_horizon.read_text()
+    assert set(long["mission"]) == set(fold.val)
+    z2 = (long[columns("st_beamsnet")].to_numpy() - long[true_columns()].to_numpy()) ** 2
+    z2 /= long[std_columns("st_beamsnet")].to_numpy() ** 2
+    np.testing.assert_allclose(pd.DataFrame(z2).groupby(long["step"].to_numpy()).mean(), 1.0, rtol=1e-3)
+    assert (long[dof_columns("st_beamsnet")].to_numpy() >= 1).all()

@@ -50,6 +50,7 @@ class FoldOutputs:
     metrics: Path  # their metrics (this seed, all draws)
     horizon: Path | None = None  # forecasts of the test mission under long outages, every draw
     validation: Path | None = None  # the validation missions' scores, one-epoch and long outages: what chooses
+    validation_horizon: Path | None = None  # their long-outage forecasts, calibrated: what calibrates the navigation
 
     @classmethod
     def under(cls, root: Path, paths, fold: str, seed: int, setup: str = "configured") -> FoldOutputs:
@@ -61,6 +62,7 @@ class FoldOutputs:
             metrics=root / paths.fold_metrics / fold / f"{name}.json",
             horizon=root / paths.horizon / fold / f"{name}.csv",
             validation=root / paths.fold_metrics / fold / f"{name}.validation.json",
+            validation_horizon=root / paths.horizon / fold / f"{name}.validation.csv",
         )
 
 
@@ -165,7 +167,10 @@ def run_fold(
     kf = fold_kalman(samples, run, stats)
     turn = fold_turn(samples, run)
     with one_thread():
-        validation, scales = validation_scores(module, samples, run, val_s, kf, turn)
+        validation, scales, val_long = validation_scores(module, samples, run, val_s, kf, turn)
+    if outputs.validation_horizon is not None:
+        with atomic_file(outputs.validation_horizon) as f:
+            calibrate(val_long, scales, validation["variance_dof"]).to_csv(f, index=False, float_format="%.6f")
     table = draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn)
     table = calibrate(combined(table, validation), scales, validation["variance_dof"])
     with atomic_file(outputs.forecasts) as f:
@@ -238,12 +243,13 @@ def fold_turn(samples: dict, run: FoldRun) -> TurnModel | None:
 
 def validation_scores(
     module, samples: dict, run: FoldRun, val_s: dict, kf: KalmanFilter, turn: TurnModel | None = None
-) -> tuple[dict, dict]:
+) -> tuple[dict, dict, pd.DataFrame]:
     """Return the validation missions' scores that choose between configurations: the network's, MA's, the Kalman
     filter's (and MA-turn's) speed RMSE [m/s] at every validation epoch, every method's speed RMSE per step of their
     long outages, the Kalman filter's constants, a configured run's MA-turn slopes and its combinations' weights
     (evaluation/combination.py); and the variance scales and their degrees of freedom (coverage.variance_scales,
-    coverage.variance_dof) that calibrate the test forecasts."""
+    coverage.variance_dof) that calibrate the test forecasts; and the long-outage table they were fitted on (its
+    sigmas before calibration)."""
     missions = np.isin(samples["mission"], run.fold.val)
     long = newest_imu(select(samples, missions), run.imu_len)
     table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn)
@@ -282,7 +288,7 @@ def validation_scores(
     if turn is not None:
         scores["ma_turn"] = turn.as_dict()
     scores.update({WEIGHT_KEYS[name]: w for name, w in weights.items()})
-    return scores, scales
+    return scores, scales, table
 
 
 def combined(table: pd.DataFrame, validation: dict) -> pd.DataFrame:

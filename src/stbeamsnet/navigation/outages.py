@@ -12,6 +12,13 @@ position, converted to a local NED frame at the last DVL epoch before each outag
 Scored for each outage length of navigate.outage_s, as the first that many seconds of every long outage: the
 final and RMS horizontal position error [m], the final one in % of the distance travelled, the velocity RMSE and
 the NEES of the horizontal position against its chi-square 95 % bounds.
+
+The NEES is of the position covariance calibrated on the fold's validation missions, as a forecast's variance
+is: each track's EKF runs through the validation missions' long outages too (the train stage's
+<run>.validation.csv), and its position covariance at step l is scaled by their mean NEES at l over 2, the mean
+of a consistent filter's (`nees_scales`). The EKF's estimate is left as it was: the scale is of what it claims
+to know, since its model of the INS and of a forecast's error, each fitted on its own, misses how the two are
+correlated through an outage. The NEES before that calibration is kept beside (`nees_raw`).
 """
 
 from __future__ import annotations
@@ -250,6 +257,7 @@ def track_scores(t: dict[str, np.ndarray], lengths: tuple[int, ...]) -> dict:
             "final_pct": float(100 * np.mean(horizontal[:, L - 1] / np.maximum(t["distance"][:, L - 1], 1e-9))),
             "velocity_rmse_mps": float(np.sqrt(np.mean(v2[:, :L]))),
             "nees": float(np.mean(nees[:, L - 1])),
+            **({"nees_raw": float(np.mean(t["nees_raw"][:, L - 1]))} if "nees_raw" in t else {}),
             "nees_bounds": nees_bounds(len(horizontal)),
             "outages": len(horizontal),
         }
@@ -264,6 +272,67 @@ def travelled(truth: np.ndarray) -> np.ndarray:
     return np.cumsum(np.linalg.norm(steps, axis=2), axis=1)
 
 
+def run_table(horizon_dir: Path, validation_dir: Path, fold: str, name: str, suffix: str = "") -> tuple:
+    """Return one run's long-outage table (`suffix` ".validation": its validation missions') and its Kalman filter;
+    raise InputError naming a missing file."""
+    path = Path(horizon_dir) / fold / f"{name}{suffix}.csv"
+    scores_path = Path(validation_dir) / fold / f"{name}.validation.json"
+    for p in (path, scores_path):
+        if not p.exists():
+            raise InputError(f"{p}: missing; run the train stage (dvc repro train) for fold {fold}")
+    constants = read_json(scores_path).get("kf")
+    if constants is None:
+        raise InputError(f"{scores_path}: no Kalman filter constants; rerun the train stage")
+    return pd.read_csv(path), KalmanFilter.from_dict(constants)
+
+
+def run_methods(table: pd.DataFrame, network: str, first: bool) -> tuple[list[str], list[str]]:
+    """Return the seeded methods of a run's table and every method its EKF is aided by: the first run's also MA's
+    and MA-turn's (no model changes them)."""
+    seeded = [m for m in SEEDED[network] if set(std_columns(m)) <= set(table.columns)]
+    others = [m for m in (MA, MA_TURN) if set(std_columns(m)) <= set(table)] if first else []
+    return seeded, [*seeded, *others]
+
+
+def nees_scales(
+    horizon_dir: Path,
+    validation_dir: Path,
+    ingested_dir: Path,
+    samples: dict,
+    fold: str,
+    runs: list[tuple[str, str]],
+    offsets: ClockOffsets,
+) -> dict[str, np.ndarray]:
+    """Return per track the scale (L,) of its position covariance at each step: the mean horizontal NEES over 2 of
+    its EKF through the fold's validation missions' long outages, pooled over the fold's runs."""
+    nees: dict[str, list[np.ndarray]] = {}
+    for i, (network, name) in enumerate(runs):
+        table, kf = run_table(horizon_dir, validation_dir, fold, name, ".validation")
+        seeded, methods = run_methods(table, network, i == 0)
+        for mission, rows in table.groupby("mission", sort=False):
+            ingested = Path(ingested_dir) / f"{mission}.parquet"
+            *gt, _ = gt_track(ingested)
+            rows = rows.reset_index(drop=True)
+            out, _ = mission_tracks(rows, samples, gt, kf, methods, offsets, read_gt_attitude(ingested))
+            for track, t in out.items():
+                if i == 0 or track in seeded:
+                    nees.setdefault(track, []).append(horizontal_nees(t["error"], t["cov"]))
+    return {t: np.maximum(np.concatenate(parts).mean(axis=0) / 2, np.finfo(float).tiny) for t, parts in nees.items()}
+
+
+def calibrated(out: dict, scales: dict[str, np.ndarray] | None) -> dict:
+    """Return `tracks`' output with each track's position covariance scaled per step (`nees_scales`) and its NEES
+    before that as `nees_raw`; as it was without scales."""
+    if scales is None:
+        return out
+    result = {}
+    for track, t in out.items():
+        raw = horizontal_nees(t["error"], t["cov"])
+        scale = scales[track][None, : t["cov"].shape[1], None, None]
+        result[track] = {**t, "cov": t["cov"] * scale, "nees_raw": raw}
+    return result
+
+
 def navigation(
     horizon_dir: Path,
     validation_dir: Path,
@@ -275,30 +344,23 @@ def navigation(
     cfg: NavigateConfig,
 ) -> dict:
     """Return the navigation scores of every fold's long outages (module docstring), the plan view of the first
-    fold's first outage and the position error against time of every track."""
+    fold's first outage, the position error against time of every track and each fold's `nees_scales`."""
     runs = [(MODEL, run_name(s)) for s in seeds] + [(PAPER, run_name(s, "paper")) for s in paper_seeds]
-    pooled, plan, swapped, clocks = {}, None, [], {}
+    pooled, plan, swapped, clocks, scales = {}, None, [], {}, {}
     surfaces = fold_offsets(ingested_dir, cfg.max_clock_offset_s)
     for fold in folds:
         offsets, clocks[fold] = offsets_without(surfaces, fold, cfg.max_clock_offset_s)
+        fold_scales = nees_scales(horizon_dir, validation_dir, ingested_dir, samples, fold, runs, offsets)
+        scales[fold] = {t: s.tolist() for t, s in fold_scales.items()}
         for i, (network, name) in enumerate(runs):
-            path = Path(horizon_dir) / fold / f"{name}.csv"
-            scores_path = Path(validation_dir) / fold / f"{name}.validation.json"
-            for p in (path, scores_path):
-                if not p.exists():
-                    raise InputError(f"{p}: missing; run the train stage (dvc repro train) for fold {fold}")
-            table = pd.read_csv(path)
-            constants = read_json(scores_path).get("kf")
-            if constants is None:
-                raise InputError(f"{scores_path}: no Kalman filter constants; rerun the train stage")
-            kf = KalmanFilter.from_dict(constants)
-            seeded = [m for m in SEEDED[network] if set(std_columns(m)) <= set(table.columns)]
-            methods = seeded if i > 0 else [*seeded, *(m for m in (MA, MA_TURN) if set(std_columns(m)) <= set(table))]
+            table, kf = run_table(horizon_dir, validation_dir, fold, name)
+            seeded, methods = run_methods(table, network, i == 0)
             ingested = Path(ingested_dir) / f"{table['mission'].iloc[0]}.parquet"
             *gt, turned = gt_track(ingested)
             if turned and i == 0:
                 swapped.append(fold)
             out, truth = mission_tracks(table, samples, gt, kf, methods, offsets, read_gt_attitude(ingested))
+            out = calibrated(out, fold_scales)
             if i > 0:
                 out = {m: out[m] for m in seeded}
             elif plan is None:
@@ -309,6 +371,7 @@ def navigation(
         "plan": plan,
         "gt_position_swapped": swapped,  # missions whose GT latitude and longitude were labelled the other way
         "gt_clocks": clocks,  # per fold: how much later the GT attitude and position were read [s], and why
+        "nees_scales": scales,  # per fold and track: the position covariance's scale at each step
     }
 
 

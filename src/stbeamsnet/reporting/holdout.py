@@ -109,7 +109,12 @@ def navigation_markdown(navigation: dict) -> list[str]:
         "standard deviation. The "
         "folds' figures are the navigate stage's (navigation.json). Final horizontal position error [m] (RMS over "
         f"the outages); the hold-out's in % of the distance travelled and its mean NEES after {last} s (95 % "
-        f"bounds {low:.2f} .. {high:.2f}).",
+        f"bounds {low:.2f} .. {high:.2f}), "
+        + (
+            "its position covariance scaled per step as each run's fold calibrated it on its validation missions."
+            if navigation.get("nees_calibrated")
+            else "its position covariance as the EKF gives it (no navigation.json: not calibrated)."
+        ),
         "",
         *side_by_side(
             "track", "after", lengths, [f"hold-out after {last} s [% of distance]", f"hold-out NEES after {last} s"]

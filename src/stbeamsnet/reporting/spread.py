@@ -100,7 +100,10 @@ def navigation_section(nav: dict | None, figures: dict[str, Path]) -> list[Block
             "outage, also in % of the distance travelled (the mean of each outage's ratio), the RMS over the "
             "outage, the velocity RMSE (3-D) and the mean NEES of the horizontal position with its chi-square "
             '95 % bounds (2 degrees of freedom per outage). "vs INS" and "vs MA" are the reductions of the '
-            "final error against the INS alone and the MA-aided EKF."
+            "final error against the INS alone and the MA-aided EKF. The NEES is of the position covariance "
+            "calibrated on the fold's validation missions: each track's EKF runs through their long outages too, "
+            "and its covariance at each step is scaled by their mean NEES there over 2 (the estimate is left as it "
+            "was); the NEES before that calibration stands beside it."
         )
     )
     if nav.get("gt_clocks"):
@@ -120,12 +123,13 @@ def navigation_section(nav: dict | None, figures: dict[str, Path]) -> list[Block
                     fmt(cell["rms_m"], 2),
                     fmt(cell["velocity_rmse_mps"], 3),
                     f"{fmt(cell['nees'], 2)} ({fmt(low, 2)} .. {fmt(high, 2)})",
+                    fmt(cell["nees_raw"], 2) if "nees_raw" in cell else "-",
                     fmt(100 * (1 - cell["final_m"] / ins["final_m"]), 1) if ins else "-",
                     fmt(100 * (1 - cell["final_m"] / ma["final_m"]), 1) if ma else "-",
                 ]
             )
     header = ["outage [s]", "track", "final [m]", "final [% of distance]", "RMS [m]", "velocity RMSE [m/s]"]
-    header += ["NEES (95 % bounds)", "vs INS [%]", "vs MA [%]"]
+    header += ["NEES (95 % bounds)", "NEES before calibration", "vs INS [%]", "vs MA [%]"]
     blocks.append(table(header, rows))
     if "navigation" in figures:
         blocks.append(
