@@ -10,6 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from stbeamsnet.config import compose, load_params, plain, to_dataclass
 from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows, make_dataset, mission_seed
@@ -43,6 +44,7 @@ from stbeamsnet.io import write_json
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.settings import TrainConfig
 from stbeamsnet.model.training import fit, forecast, load_module
+from stbeamsnet.names import MODEL, columns, dof_columns, std_columns, true_columns
 from stbeamsnet.navigation.outages import NavigateConfig, navigation
 from stbeamsnet.recursion import recursive_forecast
 from stbeamsnet.reporting.holdout import RULE, TITLE, markdown
@@ -349,6 +351,22 @@ def test_the_holdout_navigates_each_configured_runs_outages_as_the_navigate_stag
     with pytest.raises(InputError, match=r"navigation.json: no NEES scales of fold Trajectory9; rerun the navigate"):
         fold_nees_scales(tmp_path / "navigation.json", [folds[0], "Trajectory9"])
     assert result["navigation"]["gt_clock"] is None  # this development side names no ingested missions
+
+
+def test_the_holdout_scores_the_coverage_of_each_runs_calibrated_t_intervals(dev, scored, tmp_path):
+    _, result = scored
+    runs, _ = stage_layout(dev, scored, tmp_path)
+    coverage = result["coverage"]
+    assert coverage["steps"] == [1, 10] and coverage["folds"] is None  # MAX_S = 10; no evaluate stage beside
+    assert set(coverage["methods"]) >= {"st_beamsnet", "st_beamsnet_ma", "st_beamsnet_turn", "ma", "kf", "ma_turn"}
+    # Computed anew from every run's table: the errors inside sigma times the t quantile of the run's DOF.
+    rows = pd.concat([t[t["step"] == 10] for t, _ in runs])
+    e = np.abs(rows[columns(MODEL)].to_numpy() - rows[true_columns()].to_numpy())
+    nu = rows[dof_columns(MODEL)].to_numpy()
+    assert set(np.unique(nu)) == {5.0, 6.0, 7.0}  # DOF: the runs' validation degrees of freedom, per axis
+    inside = e <= stats.t.ppf(0.5 + 0.9545 / 2, nu) * rows[std_columns(MODEL)].to_numpy()
+    assert coverage["methods"][MODEL]["10"]["coverage_95"]["pooled"] == pytest.approx(inside.mean(), rel=1e-12)
+    assert "## How sure each forecast is" in Path(scored[0].out_md).read_text()
 
 
 def late_gt(src: Path, dst: Path, attitude_s: float, position_s: float) -> None:

@@ -45,6 +45,8 @@ from stbeamsnet.evaluation.horizon import oracle
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.evaluation.turn import TurnModel
 from stbeamsnet.holdout_scores import (
+    coverage_scores,
+    fold_coverage,
     fold_figures,
     fold_horizon,
     fold_navigation,
@@ -354,6 +356,8 @@ def run_holdout(
     tables, runs = horizon_all(samples, named, dataset.noise, draws, cfg.seed, max_s, fits, progress)
     horizon = horizon_scores(tables)
     horizon["folds"] = fold_horizon(dev.horizon_metrics)  # for comparison only
+    shown = [s for s in dict.fromkeys([1, 10, 30, max_s]) if s <= max_s]
+    coverage = {"methods": coverage_scores(runs, shown), "folds": fold_coverage(dev.horizon_metrics), "steps": shown}
     offsets, clocks = AS_STAMPED, None
     if dev.ingested_dir is not None:  # every development mission; none is the hold-out's
         bound = navigate.max_clock_offset_s
@@ -376,6 +380,7 @@ def run_holdout(
         "methods": methods,
         "folds": fold_figures(dev.metrics),  # the folds that shaped the configuration, for comparison only
         "horizon": horizon,
+        "coverage": coverage,
         "navigation": navigation,
     }
     write_json(out_json, result)

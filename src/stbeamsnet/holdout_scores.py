@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from stbeamsnet.errors import InputError
+from stbeamsnet.evaluation.coverage import uncertain, uncertainty_metrics
 from stbeamsnet.evaluation.horizon import horizon_metrics
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.evaluation.metrics import speed_metrics
@@ -114,6 +115,25 @@ def score(test: dict, forecasts: dict[str, np.ndarray], resamples: int, rng: np.
         if m in (MODEL, COMBINED, TURNED, PAPER, KF, MA_TURN):
             out[m]["per_model_rmse"] = [rmse(test["target"], v[None]) for v in forecasts[m]]
     return out
+
+
+def coverage_scores(runs: list[tuple[pd.DataFrame, KalmanFilter]], steps: list[int]) -> dict:
+    """Return per method that gives a standard deviation and per step of `steps` its coverage, NLL, CRPS and
+    sharpness (coverage.uncertainty_metrics) over every configured run's long-outage table, each calibrated on its
+    run's validation missions."""
+    tables: dict[str, list[pd.DataFrame]] = {}
+    for table, _ in runs:
+        for m in uncertain(table):
+            tables.setdefault(m, []).append(table)
+    return uncertainty_metrics(tables, steps=steps)
+
+
+def fold_coverage(horizon_path: Path | None) -> dict | None:
+    """Return the folds' coverage per method and step (the evaluate stage's horizon.json "uncertainty"), None
+    without it."""
+    if horizon_path is None or not Path(horizon_path).is_file():
+        return None
+    return read_json(horizon_path).get("uncertainty")
 
 
 def fold_horizon(horizon_path: Path | None) -> dict | None:

@@ -56,6 +56,8 @@ def markdown(result: dict) -> str:
     for m, v in methods.items():
         lines.append(f"| {method_label(m)} | " + " | ".join(f"{v['missions'][n]['rmse']:.4f}" for n in missions) + " |")
     lines += horizon_markdown(result["horizon"])
+    if "coverage" in result:
+        lines += coverage_markdown(result["coverage"])
     lines += navigation_markdown(result["navigation"])
     return "\n".join(lines) + "\n"
 
@@ -88,6 +90,33 @@ def horizon_markdown(horizon: dict) -> list[str]:
         v, f = horizon["methods"][m], folds.get(m)
         cells = [f"{f[i]:.3f}" if f and i < len(f) else "n/a" for i in at] + [f"{v['rmse'][i]:.3f}" for i in at]
         lines.append(f"| {method_label(m)} | " + " | ".join(cells) + f" | {v['position_rms_m'][-1]:.1f} |")
+    return lines
+
+
+def coverage_markdown(coverage: dict) -> list[str]:
+    """Return the hold-out report's uncertainty section: each method's 68 % / 95 % coverage through the long
+    outages at some steps, on the folds and on the hold-out."""
+    steps, folds = [str(s) for s in coverage["steps"]], coverage["folds"] or {}
+    lines = [
+        "",
+        "## How sure each forecast is",
+        "",
+        "Each method's standard deviation through the same outages, calibrated on each configured run's validation "
+        "missions as the train stage calibrates a test mission's (a variance scale per step and axis, the forecast "
+        "sigma times a Student-t of its degrees of freedom). Coverage [%] of the central 68.27 % / 95.45 % "
+        "intervals, pooled over the axes; the folds' figures are the evaluate stage's (horizon.json).",
+        "",
+        *side_by_side("method", "at", steps, []),
+    ]
+
+    def cell(scores: dict | None, step: str) -> str:
+        if not scores or step not in scores:
+            return "n/a"
+        return f"{100 * scores[step]['coverage_68']['pooled']:.1f} / {100 * scores[step]['coverage_95']['pooled']:.1f}"
+
+    for m, v in coverage["methods"].items():
+        cells = [cell(folds.get(m), s) for s in steps] + [cell(v, s) for s in steps]
+        lines.append(f"| {method_label(m)} | " + " | ".join(cells) + " |")
     return lines
 
 
