@@ -89,6 +89,9 @@ def test_real_logs_with_a_dvl_dropout_run_through_the_documented_dvc_exp_run(tmp
     # Every seed's forecasts under every noise draw, and its long outages, skip the blanked epochs too.
     for name in ("forecasts", "horizon"):
         files = sorted((project / "reports" / name / "Trajectory2").glob("*.csv"))
+        validation = [f.name for f in files if f.name.endswith(".validation.csv")]  # the validation missions'
+        assert validation == (["paper_seed42.validation.csv", "seed42.validation.csv"] if name == "horizon" else [])
+        files = [f for f in files if f.name not in validation]
         assert len(files) == 2  # seed 42, the paper setup's 42
         for f in files:
             assert not (set(pd.read_csv(f)["t_s"].round(6)) & t_blank), f
