@@ -119,7 +119,7 @@ def test_the_run_has_its_model_registered_its_dataset_and_its_source(entry):
     mlflow.set_tracking_uri(uri)
     info = mlflow.models.get_model_info(f"models:/{NAME}@{tracking.BEST}")
     assert info.signature.inputs.input_names() == ["imu", "dvl"]
-    assert info.signature.outputs.input_names() == ["velocity", "std", "flag"]
+    assert info.signature.outputs.input_names() == ["velocity", "std", "dof", "flag"]
     assert info.signature.inputs.inputs[0].shape == (-1, 2 * WINDOW, 9)  # acc, gyro, levelled acceleration
 
 
@@ -190,6 +190,10 @@ def test_mlflow_models_serve_answers_with_the_modules_forecast(entry, server):
     r = measurement_variance(NoiseConfig())
     ma = np.sqrt((r + dvl[2].astype(np.float64).var(axis=0)) / 3 * np.asarray(scales["ma"][0]))
     np.testing.assert_allclose(std[2], ma, rtol=1e-5)
+    # Its Student-t's degrees of freedom: the network's and MA's of the same calibration, at the same step.
+    dof = json.loads(outputs.validation.read_text())["variance_dof"]
+    answered = np.array(answer["predictions"]["dof"])
+    np.testing.assert_allclose(answered, [dof["st_beamsnet"][0]] * 2 + [dof["ma"][0]], rtol=1e-6)
     bad = dvl.copy()
     bad[0, 0, 0] = np.nan  # what model.ts refuses, the server refuses with its message
     status, answer = invoke(server, imu, bad)

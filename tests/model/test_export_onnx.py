@@ -167,3 +167,15 @@ def test_both_exports_of_the_dead_reckoned_targets_carry_the_past_vectors(tmp_pa
         whole = ForecastModule(model, stats, imu_len=10, dvl_len=3, target="propagated", imu_intervals=5).eval()
         whole.load_state_dict({k: v for k, v in module.state_dict().items() if k != "carry_share"})
         assert np.abs(forecast(whole, IMU, DVL) - onnx_out).max() > 1e-3
+
+
+def test_the_forecasts_t_is_read_from_the_files_metadata_per_step_and_flag(exported, tmp_path):
+    module, bare, _ = exported
+    with pytest.raises(ValueError, match="no degrees of freedom: export it again"):
+        OnnxForecast(bare).dof(np.zeros(2, dtype=np.int64))
+    spread = {"sigma_mps": [[0.1] * 3, [0.2] * 3], "dof": [[15.0, 16.0, 17.0], [5.0, 6.0, 7.0]]}
+    spread.update({"ma_scale": [[1.0] * 3] * 2, "ma_dof": [[9.0] * 3, [4.0] * 3], "dvl_variance": [1e-3] * 3})
+    path = export_onnx(module, tmp_path / "model.onnx", {"uncertainty": spread}, ranges=input_ranges(IMU, DVL))
+    runtime, flag = OnnxForecast(path), np.array([0, 1])
+    np.testing.assert_array_equal(runtime.dof(flag), [[15.0, 16.0, 17.0], [9.0, 9.0, 9.0]])
+    np.testing.assert_array_equal(runtime.dof(flag, step=7), [[5.0, 6.0, 7.0], [4.0, 4.0, 4.0]])  # the last step's

@@ -194,7 +194,7 @@ def run_fold(
         onnx_path = None
         if run.export:
             meta = {"fold": fold.name, "fit_missions": list(fold.fit), "seed": run.seed, "method": run.method}
-            meta["uncertainty"] = sigma_meta(scales, run)
+            meta["uncertainty"] = sigma_meta(scales, validation["variance_dof"], run)
             ranges = input_ranges(train_s["imu"], train_s["dvl_past"])
             export_torchscript(module, outputs.model_dir / "model.ts", meta, ranges=ranges)
             onnx_path = export_onnx(module, outputs.model_dir / "model.onnx", meta, ranges=ranges)
@@ -299,16 +299,20 @@ def combined(table: pd.DataFrame, validation: dict) -> pd.DataFrame:
     return table
 
 
-def sigma_meta(scales: dict, run: FoldRun) -> dict:
-    """Return what the exported files carry to give a forecast's standard deviation (runtime.OnnxForecast.sigma):
-    the network's per outage step and axis, and what MA's needs, all calibrated on the validation missions."""
+def sigma_meta(scales: dict, dofs: dict, run: FoldRun) -> dict:
+    """Return what the exported files carry to give a forecast's distribution (runtime.OnnxForecast.sigma and
+    .dof): the network's scale and degrees of freedom per outage step and axis, and what MA's need, all
+    calibrated on the validation missions (evaluation/coverage.py)."""
     return {
         "sigma_mps": np.sqrt(scales[run.method]).tolist(),
+        "dof": dofs[run.method],
         "ma_scale": scales[MA],
+        "ma_dof": dofs[MA],
         "dvl_variance": measurement_variance(run.noise).tolist(),
-        "meaning": "sigma_mps[j]: the network's forecast's standard deviation per axis [m/s] at outage step j (0: "
-        "the first missing epoch), calibrated on the fold's validation missions; a flagged row (MA) gets "
-        "sqrt((dvl_variance + var(dvl)) / n * ma_scale[j])",
+        "meaning": "the forecast is sigma times a Student-t of dof degrees of freedom per axis. sigma_mps[j], "
+        "dof[j]: the network's at outage step j (0: the first missing epoch) [m/s], calibrated on the fold's "
+        "validation missions; a flagged row (MA) gets sigma sqrt((dvl_variance + var(dvl)) / n * ma_scale[j]) "
+        "and ma_dof[j]",
     }
 
 

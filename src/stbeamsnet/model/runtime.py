@@ -84,6 +84,17 @@ class OnnxForecast:
         ma = np.sqrt((np.asarray(spread["dvl_variance"]) + dvl.var(axis=1)) / dvl.shape[1] * ma_scale[j])
         return np.where(np.asarray(flag)[:, None] == 0, network[j], ma).astype(np.float32)
 
+    def dof(self, flag: np.ndarray, step: int = 0) -> np.ndarray:
+        """Return the degrees of freedom (B, 3) of the forecasts' Student-t at outage step `step`: the network's
+        (meta.json's uncertainty), MA's where the flag is not 0; with `sigma`, the central interval of level p is
+        velocity +- sigma t_dof((1 + p) / 2). Raise ValueError for a file without them."""
+        spread = self.meta.get("uncertainty", {})
+        if "dof" not in spread:
+            raise ValueError("the file carries no degrees of freedom: export it again (dvc repro train)")
+        network, ma = np.asarray(spread["dof"], np.float64), np.asarray(spread["ma_dof"], np.float64)
+        j = min(step, len(network) - 1)
+        return np.where(np.asarray(flag)[:, None] == 0, network[j], ma[j]).astype(np.float32)
+
     def flags(self, imu: np.ndarray, dvl: np.ndarray) -> np.ndarray:
         """Return each row's flag (B,): 0 the network answers, else why MA does; raise on what MA cannot answer."""
         return self.forecast_flagged(imu, dvl)[1]

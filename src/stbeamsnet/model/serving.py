@@ -3,7 +3,8 @@
 MLflow's onnx flavour would serve the file too, but it cannot raise: a row with NaN past DVL would be
 answered NaN (model/export.py). This pyfunc runs the file through runtime.OnnxForecast, so a request
 gets what model.ts gives: the velocity and each row's flag, or a 400 with the file's one-line error, and the
-velocity's standard deviation per axis (calibrated on the fold's validation missions, runtime.OnnxForecast.sigma).
+velocity's scale and degrees of freedom per axis, a Student-t calibrated on the fold's validation missions
+(runtime.OnnxForecast.sigma and .dof).
 
     mlflow models serve -m models:/st-beamsnet@best --env-manager local --host 127.0.0.1 --port 5001
     curl -d '{"inputs": {"imu": [[[...6 values] x L]], "dvl": [[[...3 values] x n]]}}' \\
@@ -29,7 +30,8 @@ ARTIFACT = "onnx"  # the pyfunc's artifact key of the model.onnx file
 
 
 class OnnxPyfunc(mlflow.pyfunc.PythonModel):
-    """predict({"imu": (B, L, C), "dvl": (B, n, 3)}) -> {"velocity": (B, 3), "std": (B, 3) [m/s], "flag": (B,)}.
+    """predict({"imu": (B, L, C), "dvl": (B, n, 3)}) -> {"velocity": (B, 3), "std": (B, 3) [m/s], "dof": (B, 3),
+    "flag": (B,)}: the forecast is velocity + std times a Student-t of dof degrees of freedom per axis.
 
     predict has no type hints, which MLflow warns of (its own filter shows the warning whatever ours say):
     the signature declares the tensors, and hints would validate the inputs a second time.
@@ -43,11 +45,13 @@ class OnnxPyfunc(mlflow.pyfunc.PythonModel):
             velocity, flag = self.forecast.forecast_flagged(model_input["imu"], model_input["dvl"])
         except ValueError as err:  # the caller's input: a 400 with the file's message, not a 500
             raise MlflowException(str(err), error_code=INVALID_PARAMETER_VALUE) from None
-        return {"velocity": velocity, "std": self.forecast.sigma(model_input["dvl"], flag), "flag": flag}
+        std, dof = self.forecast.sigma(model_input["dvl"], flag), self.forecast.dof(flag)
+        return {"velocity": velocity, "std": std, "dof": dof, "flag": flag}
 
 
 def signature(imu_len: int, dvl_len: int, imu_channels: int) -> ModelSignature:
-    """Return the signature: IMU window and past DVL vectors in, velocity, its standard deviation and flag out."""
+    """Return the signature: IMU window and past DVL vectors in, velocity, its scale and degrees of freedom and the
+    flag out."""
     f32 = np.dtype(np.float32)
     return ModelSignature(
         inputs=Schema([TensorSpec(f32, (-1, imu_len, imu_channels), "imu"), TensorSpec(f32, (-1, dvl_len, 3), "dvl")]),
@@ -55,6 +59,7 @@ def signature(imu_len: int, dvl_len: int, imu_channels: int) -> ModelSignature:
             [
                 TensorSpec(f32, (-1, 3), "velocity"),
                 TensorSpec(f32, (-1, 3), "std"),
+                TensorSpec(f32, (-1, 3), "dof"),
                 TensorSpec(np.dtype(np.int64), (-1,), "flag"),
             ]
         ),
