@@ -63,8 +63,8 @@ def dof(table: pd.DataFrame, method: str) -> np.ndarray:
 
 def effective_count(z2: np.ndarray, cluster: np.ndarray) -> np.ndarray:
     """Return the effective number (3,) of independent rows of z2 (N, 3) whose mean is the variance scale: N over
-    Kish's design effect, the mean's variance with the clusters resampled against it with the rows independent;
-    at least 1, at most N."""
+    Kish's design effect, the mean's variance with the rows correlated within each cluster (the cluster-robust
+    estimate) over its variance were they independent; at least 1, at most N."""
     n = len(z2)
     keys, index = np.unique(cluster, return_inverse=True)
     if len(keys) < 2:
