@@ -24,10 +24,11 @@ def uncertainty_section(metrics: dict, horizon: dict | None, figure: Path | None
             "and the spread of its past vectors, the network's a constant; each then scaled per outage step and axis "
             "to the fold's validation missions (a variance scale, never the test mission). That scale comes from "
             "one mission's few outages, so a forecast is sigma times a Student-t of the scale's effective degrees of "
-            "freedom (about the number of outages late in an outage, far more at its first step), not a Gaussian. "
-            "A calibrated forecast covers 68.3 % and 95.4 % of the errors with its central intervals of those "
-            "levels (sigma times the t's quantiles). NLL and CRPS (`scoringrules`, of that t) are per axis and "
-            "averaged; lower is better for both, and for the sharpness (the mean sigma) at equal coverage."
+            "freedom (about the number of outages late in an outage, up to the number of rows at its first "
+            "step), not a Gaussian. A calibrated forecast covers 68.3 % and 95.4 % of the errors with its central "
+            "intervals of those levels (sigma times the t's quantiles). NLL and CRPS (`scoringrules`, of that t) are "
+            "per axis and averaged; lower is better for both, and for the sharpness (the mean sigma) at equal "
+            "coverage."
         )
     )
     rows = [
