@@ -66,10 +66,9 @@ from stbeamsnet.names import (
     PAPER,
     PARTNERS,
     columns,
-    dof_columns,
+    forecast_columns,
     methods_of,
     run_name,
-    std_columns,
 )
 from stbeamsnet.navigation.outages import (
     AS_STAMPED,
@@ -251,7 +250,7 @@ def forecast_all(
 
 def one_method(table: pd.DataFrame, method: str) -> pd.DataFrame:
     """Return a long-outage table's rows with their outage, step, interval and truth, and one method's forecast."""
-    forecasts = {c for m in methods_of(table) for c in columns(m) + std_columns(m) + dof_columns(m)}
+    forecasts = {c for m in methods_of(table) for c in forecast_columns(m)}
     return table[[c for c in table.columns if c not in forecasts] + columns(method)]
 
 

@@ -16,7 +16,7 @@ from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import read_json
-from stbeamsnet.names import COMBINED, KF, MA, MA_TURN, MODEL, PAPER, SEEDED, TURNED, std_columns
+from stbeamsnet.names import COMBINED, KF, MA, MA_TURN, MODEL, PAPER, TURNED
 from stbeamsnet.navigation.clocks import ClockOffsets
 from stbeamsnet.navigation.outages import (
     AS_STAMPED,
@@ -26,6 +26,7 @@ from stbeamsnet.navigation.outages import (
     mission_tracks,
     pooled_scores,
     read_gt_attitude,
+    run_methods,
 )
 
 
@@ -45,7 +46,7 @@ def navigation_scores(
     pooled: dict[str, list[dict]] = {}
     for k, (table, kf) in enumerate(runs):
         fold_scales = None if scales is None else {t: np.asarray(s) for t, s in scales[k].items()}
-        methods = [m for m in (*SEEDED[MODEL], MA, MA_TURN) if set(std_columns(m)) <= set(table.columns)]
+        _, methods = run_methods(table, MODEL, first=True)  # MA and MA-turn from every run: each its run's calibration
         for mission, rows in table.groupby("mission", sort=False):
             path = Path(ingested_dir) / f"{mission}.parquet"
             t_s, lla, _ = gt_track(path)

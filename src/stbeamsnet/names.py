@@ -71,6 +71,11 @@ def dof_columns(method: str) -> list[str]:
     return [f"{method}_n{a[1]}" for a in AXES]
 
 
+def forecast_columns(method: str) -> list[str]:
+    """Return every column of a method's forecast: its velocity, standard deviation and degrees of freedom."""
+    return columns(method) + std_columns(method) + dof_columns(method)
+
+
 def methods_of(table: pd.DataFrame) -> list[str]:
     """Return the method names of a forecast table, in column order."""
     return [c[:-3] for c in table.columns if c.endswith("_vx") and c != "vx_true"]

@@ -38,10 +38,9 @@ from stbeamsnet.names import (
     SEEDED,
     TURNED,
     columns,
-    dof_columns,
+    forecast_columns,
     methods_of,
     run_name,
-    std_columns,
     true_columns,
 )
 
@@ -305,14 +304,14 @@ def read_horizon(folder: Path, fold: str, seeds: list[int], paper_seeds: list[in
         if tables:
             per_setup[method] = tables
     base = per_setup[MODEL][0]
-    own = {m: [c for c in columns(m) + std_columns(m) + dof_columns(m) if c in base] for m in methods_of(base)}
+    own = {m: [c for c in forecast_columns(m) if c in base] for m in methods_of(base)}
     front_columns = [c for c in base.columns if c not in sum(own.values(), [])]
     out = {m: base[front_columns + own[m]] for m in methods_of(base) if m not in SEEDED[MODEL]}
     ensemble = np.mean([t[columns(MODEL)].to_numpy() for t in per_setup[MODEL]], axis=0)
     out[ENSEMBLE] = pd.concat([base[front_columns], pd.DataFrame(ensemble, columns=columns(ENSEMBLE))], axis=1)
     for setup, tables in per_setup.items():
         for method in [m for m in SEEDED[setup] if m in methods_of(tables[0])]:
-            kept = [c for c in columns(method) + std_columns(method) + dof_columns(method) if c in tables[0]]
+            kept = [c for c in forecast_columns(method) if c in tables[0]]
             out[method] = pd.concat(
                 [t[front_columns + kept].assign(seed=i) for i, t in enumerate(tables)], ignore_index=True
             )

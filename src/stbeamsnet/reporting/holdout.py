@@ -56,8 +56,7 @@ def markdown(result: dict) -> str:
     for m, v in methods.items():
         lines.append(f"| {method_label(m)} | " + " | ".join(f"{v['missions'][n]['rmse']:.4f}" for n in missions) + " |")
     lines += horizon_markdown(result["horizon"])
-    if "coverage" in result:
-        lines += coverage_markdown(result["coverage"])
+    lines += coverage_markdown(result["coverage"])
     lines += navigation_markdown(result["navigation"])
     return "\n".join(lines) + "\n"
 
