@@ -368,3 +368,11 @@ plots:                    # `dvc plots show`: the report's CSVs, beside its figu
         reports/plots/navigation_error.csv: [st_beamsnet, ma, ins, dvl]
       x_label: time since the last DVL measurement [s]
       y_label: RMS horizontal position error [m]
+  - navigation_speed:
+      title: Speed RMSE of the aided filters' velocity through the outages
+      template: linear
+      x: horizon_s
+      y:
+        reports/plots/navigation_speed.csv: [st_beamsnet_turn, st_beamsnet, ma, ins]
+      x_label: time since the last DVL measurement [s]
+      y_label: speed RMSE [m/s]

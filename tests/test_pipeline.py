@@ -110,6 +110,10 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
         assert set(scales) == set(tracks)
         assert all(len(s) == params["horizon"]["max_s"] and min(s) > 0 for s in scales.values())
     assert all("nees_raw" in v[longest] for v in nav["tracks"].values())
+    # Each track's speed RMSE at every step, as the forecasters': the true DVL's far below the INS's at the end.
+    assert all(len(v["speed_rmse_mps"]) == params["horizon"]["max_s"] for v in nav["tracks"].values())
+    assert nav["tracks"]["dvl"]["speed_rmse_mps"][-1] < 0.5 * nav["tracks"]["ins"]["speed_rmse_mps"][-1]
+    assert nav["tracks"]["ins"]["speed_rmse_mps"][0] == pytest.approx(horizon["methods"]["kf"]["rmse"][0], rel=1e-6)
     report = (project / "reports/report.md").read_text()
     assert "## Noise floor" in report and "## Longer outages" in report and "## What the error costs" in report
     assert "## How sure each forecast is" in report and "figures/reliability.png" in report

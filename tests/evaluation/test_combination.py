@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from stbeamsnet.evaluation.combination import combination_weights, combine, weight
+from stbeamsnet.evaluation.combination import SHARE, combination_weights, combine, fitted_weights, weight
 from stbeamsnet.names import COMBINED, MA, MA_TURN, MODEL, TURNED, columns, std_columns, true_columns
 
 STEPS = 12  # the network errs less than MA up to step 6, more after it
@@ -36,17 +36,26 @@ def bates_granger(sd_net: float, sd_ma: float, rho: float) -> float:
     return (sd_ma**2 - c) / (sd_net**2 + sd_ma**2 - 2 * c)
 
 
-def test_each_weight_is_the_error_minimising_one_and_the_combination_beats_both_on_new_rows():
+def shrunk(w: float) -> float:
+    return 0.5 + SHARE * (w - 0.5)
+
+
+def test_each_weight_is_the_error_minimising_one_shrunk_to_a_half_and_the_combination_beats_both_on_new_rows():
     rng = np.random.default_rng(0)
     good, bad = (0.05, 0.10), (0.10, 0.05)
-    w = np.asarray(combination_weights(outages(rng, 20_000, good, bad), pair(rng, 200_000, 0.04, 0.08, 0.5)))
+    long = outages(rng, 20_000, good, bad)
+    w = np.asarray(combination_weights(long, pair(rng, 200_000, 0.04, 0.08, 0.5)))
+    fitted = fitted_weights(long)
     assert w.shape == (STEPS, 3) and (w == w[:, :1]).all()  # one weight for the three axes
-    assert w[0, 0] == pytest.approx(bates_granger(0.04, 0.08, 0.5), abs=0.01)  # step 1: the one-epoch errors
+    assert w[0, 0] == pytest.approx(bates_granger(0.04, 0.08, 0.5), abs=0.01)  # step 1: the one-epoch errors, whole
     for s in (2, 3, 4):  # windows of steps 1 .. 6 alone
-        assert w[s - 1, 0] == pytest.approx(bates_granger(*good, 0.3), abs=0.01)
+        assert fitted[s - 1] == pytest.approx(bates_granger(*good, 0.3), abs=0.01)
+        assert w[s - 1, 0] == pytest.approx(shrunk(fitted[s - 1]))
     for s in (9, 10):  # windows of steps 7 .. 12 alone
-        assert w[s - 1, 0] == pytest.approx(bates_granger(*bad, 0.3), abs=0.01)
-    test = combine(outages(rng, 5_000, good, bad), w.tolist())
+        assert fitted[s - 1] == pytest.approx(bates_granger(*bad, 0.3), abs=0.01)
+        assert w[s - 1, 0] == pytest.approx(shrunk(fitted[s - 1]))
+    assert 0.5 < w[2, 0] < fitted[2] and fitted[9] < w[9, 0] < 0.5  # towards the plain mean, not past it
+    test = combine(outages(rng, 5_000, good, bad), [[f] * 3 for f in fitted])  # the fitted weights, unshrunk
     assert list(test.columns[:9]) == true_columns() + columns(MODEL) + std_columns(MODEL)
     assert list(test.columns[9:15]) == columns(COMBINED) + std_columns(COMBINED)
     err = {m: test[columns(m)].to_numpy() - test[true_columns()].to_numpy() for m in (MODEL, MA, COMBINED)}
@@ -75,9 +84,11 @@ def test_the_turn_combination_weighs_ma_turn_and_stands_after_the_ma_one():
     e_net = t[columns(MODEL)].to_numpy() - t[true_columns()].to_numpy()
     w_ma = combination_weights(t, (e_net, t[columns(MA)].to_numpy() - t[true_columns()].to_numpy()))
     w_turn = combination_weights(t, (e_net, e_net + 10.0), TURNED)
-    assert np.allclose(w_turn, 1.0, atol=1e-3) and not np.allclose(w_ma, 1.0, atol=0.1)  # each from its own partner
+    assert np.allclose(w_turn[0], 1.0, atol=1e-3) and np.allclose(w_turn[1:], shrunk(1.0), atol=1e-3)
+    assert not np.allclose(w_ma, w_turn, atol=0.05)  # each from its own partner
     both = combine(combine(t, w_ma), w_turn, TURNED)
     at = list(both.columns)
     assert at.index(std_columns(MODEL)[-1]) < at.index(columns(COMBINED)[0]) < at.index(columns(TURNED)[0])
-    assert np.allclose(both[columns(TURNED)].to_numpy(), t[columns(MODEL)].to_numpy(), atol=1e-3)
+    first = both["step"].to_numpy() == 1
+    assert np.allclose(both[columns(TURNED)].to_numpy()[first], t[columns(MODEL)].to_numpy()[first], atol=1e-3)
     assert both[columns(COMBINED)].equals(combine(t, w_ma)[columns(COMBINED)])

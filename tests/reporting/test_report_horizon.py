@@ -145,3 +145,32 @@ def test_real_logs_get_no_position_error_and_no_horizon_is_said(tmp_path):
     md = run_report(root).markdown.read_text()
     assert "No long-outage evaluation (`reports/horizon.json`)" in md
     assert "Noise floor: how much is left to gain" in md
+
+
+def test_the_lowest_speed_rmse_per_step_counts_the_aided_filters_and_names_the_steps_lost():
+    from stbeamsnet.reporting.spread import lowest_per_step, speed_blocks
+
+    horizon = {
+        "methods": {
+            "st_beamsnet": {"rmse": [0.05, 0.09, 0.20, 0.30, 0.40]},
+            "ma": {"rmse": [0.08, 0.08, 0.10, 0.35, 0.39]},
+            "oracle": {"rmse": [0.01] * 5},  # the floor, never the lowest
+        }
+    }
+    nav = {
+        "tracks": {
+            "st_beamsnet": {"speed_rmse_mps": [0.06, 0.10, 0.15, 0.25, 0.41]},
+            "ins": {"speed_rmse_mps": [0.07, 0.07, 0.30, 0.40, 0.50]},
+            "dvl": {"speed_rmse_mps": [0.001] * 5},  # the floor, never the lowest
+        }
+    }
+    lowest = lowest_per_step(horizon, nav)
+    assert lowest == [
+        ("ST-BeamsNet", True),
+        ("INS only", False),
+        ("MA", False),
+        ("ST-BeamsNet-aided", True),
+        ("MA", False),
+    ]
+    said = speed_blocks(horizon, nav)[0].text
+    assert "at 2 of the 5 steps; the others: 2 (INS only), 3 (MA), 5 (MA)." in said

@@ -18,6 +18,11 @@ variance scales are fitted too (coverage.py). A validation mission holds few lon
 step on a 320 s mission), too few for a weight per step and axis: the first version's step-1 weights, fitted on
 those rows alone, scored worse than the network alone on the same missions' every epoch (0.0594 against 0.0573
 m/s, the default run). So the moments S_ab are summed over the axes and over the WINDOW steps around each step.
+Even so a later step's weight is mostly one mission's luck: fitted on one validation mission and scored on
+another, the fitted weights (0 to 1 from mission to mission at the same step) scored worse than the plain mean of
+the two over the steps, on simulated and real missions and with either partner (benchmarks/weight_screen.py). So
+a later step keeps the share SHARE of the way from 1/2 to its fitted weight, the share that scored best there on
+average; step 1's, from every validation epoch, is kept whole.
 Its standard deviation is 1 before calibration, as the network's: the validation missions' RMS error per step
 and axis after it.
 """
@@ -32,6 +37,7 @@ from stbeamsnet.names import COMBINED, MODEL, PARTNERS, TURNED, columns, std_col
 
 WEIGHT_KEYS = {COMBINED: "combination_weights", TURNED: "turn_weights"}  # where validation.json keeps each one's
 WINDOW = 5  # steps whose moments make one step's weight (2 either side; fewer at the ends)
+SHARE = 0.25  # of a later step's fitted weight kept, the rest 1/2 (benchmarks/weight_screen.py)
 
 
 def weight(e_s: np.ndarray, e_m: np.ndarray) -> float:
@@ -47,20 +53,23 @@ def errors(table: pd.DataFrame, partner: str) -> tuple[np.ndarray, np.ndarray]:
     return table[columns(MODEL)].to_numpy(np.float64) - truth, table[columns(partner)].to_numpy(np.float64) - truth
 
 
+def fitted_weights(long: pd.DataFrame, name: str = COMBINED) -> list[float]:
+    """Return the network's weight of least squared error (steps,) in the combination `name` at each step 1..max of a
+    long-outage table, from the table's rows of the WINDOW steps around it."""
+    e_s, e_m = errors(long, PARTNERS[name])
+    step = table_steps(long)
+    windows = (np.abs(step - s) <= WINDOW // 2 for s in range(1, step.max() + 1))
+    return [weight(e_s[rows], e_m[rows]) for rows in windows]
+
+
 def combination_weights(
     long: pd.DataFrame, one_epoch: tuple[np.ndarray, np.ndarray], name: str = COMBINED
 ) -> list[list[float]]:
     """Return the network's weight (steps, 3) in the combination `name` at each step 1..max of a long-outage table,
-    the same on each axis: step 1's from the one-epoch errors (network, partner; (N, 3) each), a later step's from
-    the table's rows of the WINDOW steps around it."""
-    e_s, e_m = errors(long, PARTNERS[name])
-    step = table_steps(long)
-    last = int(step.max())
-    out = [weight(*one_epoch)]
-    for s in range(2, last + 1):
-        rows = np.abs(step - s) <= WINDOW // 2
-        out.append(weight(e_s[rows], e_m[rows]))
-    return [[w] * 3 for w in out]
+    the same on each axis: step 1's from the one-epoch errors (network, partner; (N, 3) each), a later step's the
+    share SHARE of the way from 1/2 to its `fitted_weights`."""
+    later = [0.5 + SHARE * (w - 0.5) for w in fitted_weights(long, name)[1:]]
+    return [[w] * 3 for w in [weight(*one_epoch), *later]]
 
 
 def combine(table: pd.DataFrame, weights: list[list[float]], name: str = COMBINED) -> pd.DataFrame:

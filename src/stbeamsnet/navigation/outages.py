@@ -165,8 +165,9 @@ def tracks(
     attitude: np.ndarray | None = None,
 ) -> dict:
     """Return per track (INS, DVL, every method of `methods`) its EKF's position error (K, L, 3), its position
-    covariance (K, L, 3, 3) and its velocity error (K, L, 3) on one long-outage table; `attitude` (K, L, 3): the
-    roll, pitch and yaw that rotate each step's velocity, the table's GT attitude when None."""
+    covariance (K, L, 3, 3), its velocity error (K, L, 3) and its speed error |v| - |v_true| (K, L) on one
+    long-outage table; `attitude` (K, L, 3): the roll, pitch and yaw that rotate each step's velocity, the table's
+    GT attitude when None."""
     if not set(columns(KF) + std_columns(KF)) <= set(table.columns):
         raise InputError("a long-outage table without the Kalman filter's forecast and sigma; rerun the train stage")
     v_kf, s_kf = by_outage(table, columns(KF)), by_outage(table, std_columns(KF))
@@ -181,7 +182,8 @@ def tracks(
     for name, aid in aiding.items():
         z, z_var = aid if aid is not None else (None, None)
         p, P, v, _ = navigate(kf, v_kf[:, 0], s_kf[:, 0] ** 2, imu, rotation, dt_s, z, z_var, white=name == DVL)
-        out[name] = {"error": p - truth, "cov": P, "v_error": v - v_true}
+        speed_error = np.linalg.norm(v, axis=2) - np.linalg.norm(v_true, axis=2)
+        out[name] = {"error": p - truth, "cov": P, "v_error": v - v_true, "speed_error": speed_error}
     return out
 
 
@@ -246,7 +248,7 @@ def horizontal_nees(error: np.ndarray, cov: np.ndarray) -> np.ndarray:
 
 def track_scores(t: dict[str, np.ndarray], lengths: tuple[int, ...]) -> dict:
     """Return one track's position, velocity and NEES scores per outage length over its pooled outages, and its
-    RMS horizontal position error at every step."""
+    RMS horizontal position error and speed RMSE at every step."""
     horizontal = np.linalg.norm(t["error"][..., :2], axis=2)  # (K, L)
     nees = horizontal_nees(t["error"], t["cov"])
     v2 = np.sum(t["v_error"] ** 2, axis=2)
@@ -263,7 +265,9 @@ def track_scores(t: dict[str, np.ndarray], lengths: tuple[int, ...]) -> dict:
         }
         for L in lengths
     }
-    return {**out, "curve_m": np.sqrt(np.mean(horizontal**2, axis=0)).tolist()}
+    curves = {"curve_m": np.sqrt(np.mean(horizontal**2, axis=0)).tolist()}
+    curves["speed_rmse_mps"] = np.sqrt(np.mean(t["speed_error"] ** 2, axis=0)).tolist()  # as the horizon's methods'
+    return {**out, **curves}
 
 
 def travelled(truth: np.ndarray) -> np.ndarray:

@@ -70,7 +70,9 @@ def build(inputs: Inputs, figures: dict[str, Path], traces: dict[str, Path]) -> 
         + horizon_section(inputs.horizon, names, figures.get("rmse"))
         + cost_section(inputs.horizon, names, figures.get("distance"))
         + uncertainty_section(inputs.metrics, inputs.horizon, figures.get("reliability"))
-        + navigation_section(inputs.navigation, {k: figures[k] for k in ("navigation", "plan") if k in figures})
+        + navigation_section(
+            inputs.navigation, {k: figures[k] for k in ("navigation", "plan") if k in figures}, inputs.horizon
+        )
         + tuning_section(inputs)
         + data_section(inputs)
         + provenance_section(inputs.provenance)
@@ -114,12 +116,16 @@ def write_plot_data(inputs: Inputs, shown: list[str], folder: Path) -> dict[str,
         frames["navigation"] = pd.DataFrame(
             {"horizon_s": nav["steps"], **{m: t["curve_m"] for m, t in nav["tracks"].items()}}
         )
+        speeds = {m: t["speed_rmse_mps"] for m, t in nav["tracks"].items() if "speed_rmse_mps" in t}
+        if speeds:
+            frames["navigation_speed"] = pd.DataFrame({"horizon_s": nav["steps"], **speeds})
     names = {
         "density": "error_density.csv",
         "speed": "speed.csv",
         "horizon_rmse": "horizon_rmse.csv",
         "outage_distance": "outage_distance.csv",
         "navigation": "navigation_error.csv",
+        "navigation_speed": "navigation_speed.csv",
     }
     paths = {k: folder / names[k] for k in frames}
     with atomic_dir(folder) as tmp:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from stbeamsnet.names import label, track_label
-from stbeamsnet.reporting.numbers import fmt
+from stbeamsnet.names import DVL, NETWORKS, ORACLE, label, track_label
+from stbeamsnet.reporting.numbers import COST_LENGTHS_S, fmt
 from stbeamsnet.reporting.render import Block, heading, image, table, text
 
 STEPS = ("1", "10", "30", "60")  # the outage steps the goal names, those the horizon has
@@ -84,9 +84,64 @@ def clock_text(clocks: dict[str, dict]) -> str:
     )
 
 
-def navigation_section(nav: dict | None, figures: dict[str, Path]) -> list[Block]:
-    """Return the navigation section: every track's position error at each outage length, its NEES, the error
-    against time and one outage in plan view."""
+def lowest_per_step(horizon: dict, nav: dict) -> list[tuple[str, bool]]:
+    """Return at each step the lowest speed RMSE's name among the forecasters (horizon.json, the oracle aside) and
+    the aided filters (navigation.json, the true DVL's floor aside), and whether it is an ST-BeamsNet one."""
+    speeds = {(m, False): c["rmse"] for m, c in horizon["methods"].items() if m != ORACLE}
+    speeds.update({(t, True): s["speed_rmse_mps"] for t, s in nav["tracks"].items() if t != DVL})
+    out = []
+    for i in range(min(len(c) for c in speeds.values())):
+        (name, aided), _ = min(speeds.items(), key=lambda kv: kv[1][i])
+        out.append((f"{track_label(name)}" if aided else label(name), name in NETWORKS))
+    return out
+
+
+def runs(lowest: list[tuple[str, bool]]) -> list[tuple[int, int, str]]:
+    """Return the first and last step (1-based) and the name of each run of steps that no ST-BeamsNet one won."""
+    out = []
+    for k, (name, st) in enumerate(lowest, start=1):
+        if st:
+            continue
+        if out and out[-1][1] == k - 1 and out[-1][2] == name:
+            out[-1] = (out[-1][0], k, name)
+        else:
+            out.append((k, k, name))
+    return out
+
+
+def speed_blocks(horizon: dict | None, nav: dict) -> list[Block]:
+    """Return the aided filters' speed RMSE at a few steps beside the best forecaster's, and the steps at which an
+    ST-BeamsNet forecaster or filter has the lowest of all."""
+    tracks = {t: s for t, s in nav["tracks"].items() if t != DVL and "speed_rmse_mps" in s}
+    if horizon is None or not tracks:
+        return []
+    lowest = lowest_per_step(horizon, nav)
+    steps = [k for k in (*COST_LENGTHS_S, len(lowest)) if k <= len(lowest)]
+    rows = []
+    for k in sorted(set(steps)):
+        forecasters = {m: c["rmse"][k - 1] for m, c in horizon["methods"].items() if m != ORACLE}
+        m = min(forecasters, key=forecasters.get)
+        cells = [fmt(s["speed_rmse_mps"][k - 1], 4) for s in tracks.values()] + [fmt(forecasters[m], 4)]
+        low = min(range(len(cells)), key=lambda j: float(cells[j]))
+        cells[low] = f"**{cells[low]}**"
+        rows.append([str(k), *cells, label(m)])
+    won = sum(st for _, st in lowest)
+    lost = [f"{a}-{b} ({name})" if b > a else f"{a} ({name})" for a, b, name in runs(lowest)]
+    return [
+        text(
+            "The aided filters' velocity against the forecasters' own: speed RMSE [m/s] at a few steps of the long "
+            "outages, the best forecaster of the section on longer outages beside them, the lowest in bold. Of all "
+            f"the forecasters and aided filters, an ST-BeamsNet one has the lowest speed RMSE at {won} of the "
+            f"{len(lowest)} steps" + (f"; the others: {', '.join(lost)}." if lost else ".")
+        ),
+        table(["step", *[f"{track_label(t)} [m/s]" for t in tracks], "best forecaster [m/s]", "best forecaster"], rows),
+    ]
+
+
+def navigation_section(nav: dict | None, figures: dict[str, Path], horizon: dict | None = None) -> list[Block]:
+    """Return the navigation section: every track's position error at each outage length, its NEES, the aided
+    filters' speed RMSE against the forecasters' (`horizon`: horizon.json), the error against time and one outage
+    in plan view."""
     blocks = [heading("Navigating through the outage")]
     if nav is None:
         return blocks + [text("No navigation scores (`reports/navigation.json`); the navigate stage writes them.")]
@@ -132,6 +187,7 @@ def navigation_section(nav: dict | None, figures: dict[str, Path]) -> list[Block
     header = ["outage [s]", "track", "final [m]", "final [% of distance]", "RMS [m]", "velocity RMSE [m/s]"]
     header += ["NEES (95 % bounds)", "NEES before calibration", "vs INS [%]", "vs MA [%]"]
     blocks.append(table(header, rows))
+    blocks += speed_blocks(horizon, nav)
     if "navigation" in figures:
         blocks.append(
             image(figures["navigation"], "RMS horizontal position error against the time since the last DVL.")
