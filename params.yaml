@@ -190,7 +190,7 @@ evaluate:
   bootstrap: 2000
   block_epochs: 10
 holdout:
-  seed: 3043
+  seed: 3044
   n_missions: 9
   dir: data/holdout
   out_md: reports/holdout.md

@@ -163,7 +163,7 @@ evaluate:
   block_epochs: 10        # a fold's CIs resample blocks of this many consecutive outage epochs
 
 holdout:                  # `make holdout` after `make repro`: the frozen configuration scored, once, on missions no choice has seen
-  seed: 3043              # the hold-out's simulate seed: a fresh one for every new configuration; never tuned on (a
+  seed: 3044              # the hold-out's simulate seed: a fresh one for every new configuration; never tuned on (a
                           # section of its own, not simulate.*: changing it changes no DVC stage's params)
   n_missions: 9           # simulated with simulate.* and this seed, named Holdout1..N (as many as the folds)
   dir: data/holdout       # raw/ (the simulator's layout), ingested/, dataset/

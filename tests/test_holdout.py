@@ -48,6 +48,7 @@ from stbeamsnet.names import MODEL, columns, dof_columns, std_columns, true_colu
 from stbeamsnet.navigation.outages import NavigateConfig, navigation
 from stbeamsnet.recursion import recursive_forecast
 from stbeamsnet.reporting.holdout import RULE, TITLE, markdown
+from stbeamsnet.reporting.spread import lowest_per_step
 
 # Lightning's, of the checkpoint folders the train stage's fingerprint file shares and of its own internals
 pytestmark = pytest.mark.filterwarnings("ignore:.*exists and is not empty", "ignore:.*LeafSpec")
@@ -461,6 +462,8 @@ def test_the_report_separates_the_folds_from_the_missions_no_choice_has_seen(sco
     ma = result["horizon"]["methods"]["ma"]["rmse"]
     assert f"## Long outages of {MAX_S} s" in text and "## Navigating through the outages" in text
     assert f"| MA | n/a | n/a | {ma[0]:.3f} | {ma[-1]:.3f} |" in text  # at 1 and 10 s; no folds' horizon.json given
+    won = sum(st for _, st in lowest_per_step(result["horizon"], result["navigation"]))
+    assert f"an ST-BeamsNet one has the hold-out's lowest speed RMSE at {won} of the {MAX_S} steps" in text
 
 
 def test_make_holdout_runs_the_entry_point():

@@ -109,6 +109,11 @@ def runs(lowest: list[tuple[str, bool]]) -> list[tuple[int, int, str]]:
     return out
 
 
+def lost_steps(lowest: list[tuple[str, bool]]) -> list[str]:
+    """Return "a-b (name)" for each run of steps that no ST-BeamsNet one won."""
+    return [f"{a}-{b} ({name})" if b > a else f"{a} ({name})" for a, b, name in runs(lowest)]
+
+
 def speed_blocks(horizon: dict | None, nav: dict) -> list[Block]:
     """Return the aided filters' speed RMSE at a few steps beside the best forecaster's, and the steps at which an
     ST-BeamsNet forecaster or filter has the lowest of all."""
@@ -126,7 +131,7 @@ def speed_blocks(horizon: dict | None, nav: dict) -> list[Block]:
         cells[low] = f"**{cells[low]}**"
         rows.append([str(k), *cells, label(m)])
     won = sum(st for _, st in lowest)
-    lost = [f"{a}-{b} ({name})" if b > a else f"{a} ({name})" for a, b, name in runs(lowest)]
+    lost = lost_steps(lowest)
     return [
         text(
             "The aided filters' velocity against the forecasters' own: speed RMSE [m/s] at a few steps of the long "
