@@ -92,7 +92,7 @@ def lowest_per_step(horizon: dict, nav: dict) -> list[tuple[str, bool]]:
     out = []
     for i in range(min(len(c) for c in speeds.values())):
         (name, aided), _ = min(speeds.items(), key=lambda kv: kv[1][i])
-        out.append((f"{track_label(name)}" if aided else label(name), name in NETWORKS))
+        out.append((track_label(name) if aided else label(name), name in NETWORKS))
     return out
 
 
