@@ -1,6 +1,6 @@
 """Prints JSON: training throughput, FLOPs, share of the matmul peak, forecast latency, peak RSS.
 
-    python benchmarks/speed.py [--threads 2] [--batch-size 64] [--seconds 10] [--compile] [--bf16]
+    python benchmarks/speed.py [--threads 2] [--batch-size 64] [--seconds 10] [--compile] [--bf16] [--parts]
 
 The Table 1 model (the paper setup) and the configured model (model.*: IMU (B, 400, C), its added channels
 included) on random data of the real shapes, trained with MSE and Adam (fused, its CPU kernel, as training
@@ -11,7 +11,8 @@ stacked weights), and the batch sizes around train.batch_size. The machine is sh
 so throughput is the median over short windows, the variants interleaved, and the load average at the start
 says whether something else ran. `ratio_of_matmul_peak` is the fused step's achieved FLOP/s over the best
 dense float32 matmul's. `--bf16` also times the fused step under bf16 autocast (fp32 master
-weights), a change of numerics that training does not make.
+weights), a change of numerics that training does not make. `--parts` times where a configured one-thread step
+goes: each branch, the optimiser, and one IMU-branch attention by four implementations.
 """
 
 import argparse
@@ -104,6 +105,59 @@ def seeds_together(B: int, seconds: float, seeds: int = 3) -> dict:
     for size in (32, 128, 256):
         out[f"one_run_1_thread_batch_{size}"] = step_rate(_configured(0), size, seconds, threads=1)
     return {k: round(v, 1) for k, v in out.items()}
+
+
+def step_parts(B: int, seconds: float) -> dict:
+    """Returns where a configured one-thread training step goes [ms, median]: the whole fused-AdamW step, each
+    branch's forward + backward, the optimiser, and one IMU-branch attention's forward + backward by SDPA's flash
+    and math backends, by plain matmuls and softmax, and by that plain attention under torch.compile."""
+    torch.set_num_threads(1)
+    model = _configured(0)
+    g = torch.Generator().manual_seed(0)
+    imu, dvl, y = random_batch(B, g, CONFIGURED_LEN, CONFIGURED_CH)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        F.mse_loss(model(imu, dvl), y).backward()
+        opt.step()
+
+    parts = {
+        "step": step,
+        "imu_branch": lambda: model.imu_branch(imu).sum().backward(),
+        "dvl_branch": lambda: model.dvl_branch(dvl).sum().backward(),
+        "optimizer": opt.step,
+    }
+    # The IMU encoder's self-attention: its tokens and heads as the configured model has them.
+    h, D = CONFIGURED.h, CONFIGURED.D
+    N = model.imu_branch.embed(imu).shape[1]
+    q, k, v = (torch.randn(B, N, D, generator=g, requires_grad=True) for _ in range(3))
+
+    def heads(t):
+        return t.view(B, N, h, D // h).transpose(1, 2)
+
+    def plain(q, k, v):
+        scores = heads(q) @ heads(k).transpose(-1, -2) * (D // h) ** -0.5
+        return scores.softmax(-1) @ heads(v)
+
+    def sdpa(backend):
+        with sdpa_kernel(backend):
+            F.scaled_dot_product_attention(heads(q), heads(k), heads(v)).sum().backward()
+
+    t0 = time.perf_counter()
+    compiled = torch.compile(plain, dynamic=False)
+    compiled(q, k, v).sum().backward()
+    compile_s = time.perf_counter() - t0
+    parts.update(
+        {
+            "attention_flash": lambda: sdpa(SDPBackend.FLASH_ATTENTION),
+            "attention_math": lambda: sdpa(SDPBackend.MATH),
+            "attention_plain": lambda: plain(q, k, v).sum().backward(),
+            "attention_plain_compiled": lambda: compiled(q, k, v).sum().backward(),
+        }
+    )
+    out = {f"{name}_ms": round(1e3 * statistics.median(time_calls(f, seconds, 3)), 2) for name, f in parts.items()}
+    return {"tokens": N, "heads": h, **out, "attention_compile_s": round(compile_s, 1)}
 
 
 def count_flops(model, imu, dvl, y) -> tuple[int, int]:
@@ -199,6 +253,11 @@ def main():
         help="also time the forecast of torch.compile(freezing, C++ wrapper); about 20 s to compile",
     )
     p.add_argument("--bf16", action="store_true", help="also time training under bf16 autocast")
+    p.add_argument(
+        "--parts",
+        action="store_true",
+        help="also time the configured step's parts and one attention four ways; about 20 s to compile one",
+    )
     args = p.parse_args()
     load_at_start = os.getloadavg()[0]
     torch.set_num_threads(args.threads)
@@ -232,6 +291,7 @@ def main():
     compiled = {}
     if args.compile:
         compiled = compiled_latency(model, imu1, dvl1, args.seconds / 2)
+    parts = {"configured_step_parts_1_thread": step_parts(B, args.seconds / 4)} if args.parts else {}
     torch.set_num_threads(args.threads)
 
     print(
@@ -261,6 +321,7 @@ def main():
                     "ratio_of_matmul_peak_best": round(c_flops * best / mm_peak, 3),
                     "seeds": seeds,
                 },
+                **parts,
                 "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
                 "loadavg_1min_at_start": round(load_at_start, 2),
             },
