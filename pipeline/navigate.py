@@ -37,6 +37,10 @@ def main(cfg) -> None:
     scores = {t: {L: {k: v for k, v in s[L].items() if k != "nees_bounds"} for L in map(str, nav.outage_s)}
               for t, s in out["tracks"].items()}  # fmt: skip
     tracking.log_metrics(mlflow_client, parent, scores, prefix="navigate.")
+    curves = {
+        t: {"position_rms_m": s["curve_m"], "speed_rmse_mps": s["speed_rmse_mps"]} for t, s in out["tracks"].items()
+    }
+    tracking.log_curves(mlflow_client, parent, {"steps": out["steps"], "methods": curves}, prefix="navigate.")
     mlflow_client.log_artifact(parent, cfg.paths.navigation)
     mlflow_client.set_terminated(parent)
     if out["gt_position_swapped"]:

@@ -244,6 +244,11 @@ def test_mlflow_has_a_parent_with_one_child_per_fold_and_seed(tiny):
             "and r.value = 'child'"
         ).fetchall()
         epochs = db.execute("select count(*) from metrics where key = 'val_loss'").fetchone()[0]
+        # The navigate stage's curves on the parent: one value per outage step, MLflow's step.
+        speed_steps = db.execute(
+            "select count(*) from metrics where key = 'navigate.st_beamsnet.speed_rmse_mps' and run_uuid = ?",
+            (parents[0][0],),
+        ).fetchone()[0]
         registered = db.execute(  # the versions registered by the pipeline parent's children
             "select f.value, s.value, m.value from model_versions v "
             "join model_version_tags f on f.name = v.name and f.version = v.version and f.key = 'fold' "
@@ -260,6 +265,7 @@ def test_mlflow_has_a_parent_with_one_child_per_fold_and_seed(tiny):
     )
     assert [c[0] for c in children] == [parents[0][0]] * entries  # a child per fold x seed, in one parent
     assert epochs >= len(params["split"]["test_missions"])
+    assert speed_steps == params["horizon"]["max_s"]
 
 
 REAL = ROOT.parent / "shared" / "data" / "snapir-akit"
