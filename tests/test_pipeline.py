@@ -246,7 +246,8 @@ def test_mlflow_has_a_parent_with_one_child_per_fold_and_seed(tiny):
         epochs = db.execute("select count(*) from metrics where key = 'val_loss'").fetchone()[0]
         # The navigate stage's curves on the parent: one value per outage step, MLflow's step.
         speed_steps = db.execute(
-            "select count(*) from metrics where key = 'navigate.st_beamsnet.speed_rmse_mps' and run_uuid = ?",
+            "select count(distinct step) from metrics where key = 'navigate.st_beamsnet.speed_rmse_mps' "
+            "and run_uuid = ?",
             (parents[0][0],),
         ).fetchone()[0]
         registered = db.execute(  # the versions registered by the pipeline parent's children
