@@ -51,10 +51,9 @@ def random_batch(B: int, g: torch.Generator, L: int = IMU_LEN, C: int = IMU_CH):
     return imu, dvl, torch.randn(B, 3, generator=g)
 
 
-def step_rate(model, B: int, seconds: float, threads: int, seed: int = 0) -> float:
-    """Returns the median samples/s of fused-AdamW + MSE steps of `model` at batch B on `threads` threads."""
-    torch.set_num_threads(threads)
-    g = torch.Generator().manual_seed(seed)
+def fused_step(model, B: int, g: torch.Generator):
+    """Returns one fused-AdamW + MSE training step of the configured `model` on a random batch of B, its batch
+    (imu, dvl) and its optimiser."""
     imu, dvl, y = random_batch(B, g, CONFIGURED_LEN, CONFIGURED_CH)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True)
 
@@ -63,6 +62,13 @@ def step_rate(model, B: int, seconds: float, threads: int, seed: int = 0) -> flo
         F.mse_loss(model(imu, dvl), y).backward()
         opt.step()
 
+    return step, (imu, dvl), opt
+
+
+def step_rate(model, B: int, seconds: float, threads: int, seed: int = 0) -> float:
+    """Returns the median samples/s of fused-AdamW + MSE steps of `model` at batch B on `threads` threads."""
+    torch.set_num_threads(threads)
+    step, _, _ = fused_step(model, B, torch.Generator().manual_seed(seed))
     return B / statistics.median(time_calls(step, seconds, warmup=3))
 
 
@@ -114,14 +120,7 @@ def step_parts(B: int, seconds: float) -> dict:
     torch.set_num_threads(1)
     model = _configured(0)
     g = torch.Generator().manual_seed(0)
-    imu, dvl, y = random_batch(B, g, CONFIGURED_LEN, CONFIGURED_CH)
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True)
-
-    def step():
-        opt.zero_grad(set_to_none=True)
-        F.mse_loss(model(imu, dvl), y).backward()
-        opt.step()
-
+    step, (imu, dvl), opt = fused_step(model, B, g)
     parts = {
         "step": step,
         "imu_branch": lambda: model.imu_branch(imu).sum().backward(),

@@ -463,7 +463,7 @@ def test_the_report_separates_the_folds_from_the_missions_no_choice_has_seen(sco
     assert f"## Long outages of {MAX_S} s" in text and "## Navigating through the outages" in text
     assert f"| MA | n/a | n/a | {ma[0]:.3f} | {ma[-1]:.3f} |" in text  # at 1 and 10 s; no folds' horizon.json given
     won = sum(st for _, st in lowest_per_step(result["horizon"], result["navigation"]))
-    assert f"an ST-BeamsNet one has the hold-out's lowest speed RMSE at {won} of the {MAX_S} steps" in text
+    assert f"an ST-BeamsNet one has the lowest speed RMSE at {won} of the {MAX_S} steps" in text
 
 
 def test_make_holdout_runs_the_entry_point():

@@ -12,6 +12,7 @@ from stbeamsnet.evaluation.evaluate import evaluate_horizon
 from stbeamsnet.reporting.inputs import ReportPaths, read_inputs
 from stbeamsnet.reporting.numbers import fmt, gain
 from stbeamsnet.reporting.report import write_report
+from stbeamsnet.reporting.spread import lowest_per_step, speed_blocks
 
 STEPS = 30
 GROWTH = {"st_beamsnet": 0.004, "ma": 0.006, "oracle": 0.0}  # speed error added per step [m/s]
@@ -148,21 +149,20 @@ def test_real_logs_get_no_position_error_and_no_horizon_is_said(tmp_path):
 
 
 def test_the_lowest_speed_rmse_per_step_counts_the_aided_filters_and_names_the_steps_lost():
-    from stbeamsnet.reporting.spread import lowest_per_step, speed_blocks
-
     horizon = {
         "methods": {
-            "st_beamsnet": {"rmse": [0.05, 0.09, 0.20, 0.30, 0.40]},
-            "ma": {"rmse": [0.08, 0.08, 0.10, 0.35, 0.39]},
-            "oracle": {"rmse": [0.01] * 5},  # the floor, never the lowest
+            "st_beamsnet": {"rmse": [0.05, 0.09, 0.20, 0.30, 0.40, 0.45]},
+            "ma": {"rmse": [0.08, 0.08, 0.10, 0.35, 0.39, 0.41]},
+            "oracle": {"rmse": [0.01] * 6},  # the floor, never the lowest
         }
     }
     nav = {
+        "steps": [1, 2, 3, 4, 5, 6],
         "tracks": {
-            "st_beamsnet": {"speed_rmse_mps": [0.06, 0.10, 0.15, 0.25, 0.41]},
-            "ins": {"speed_rmse_mps": [0.07, 0.07, 0.30, 0.40, 0.50]},
-            "dvl": {"speed_rmse_mps": [0.001] * 5},  # the floor, never the lowest
-        }
+            "st_beamsnet": {"speed_rmse_mps": [0.06, 0.10, 0.15, 0.25, 0.41, 0.42]},
+            "ins": {"speed_rmse_mps": [0.07, 0.07, 0.30, 0.40, 0.50, 0.60]},
+            "dvl": {"speed_rmse_mps": [0.001] * 6},  # the floor, never the lowest
+        },
     }
     lowest = lowest_per_step(horizon, nav)
     assert lowest == [
@@ -171,6 +171,7 @@ def test_the_lowest_speed_rmse_per_step_counts_the_aided_filters_and_names_the_s
         ("MA", False),
         ("ST-BeamsNet-aided", True),
         ("MA", False),
+        ("MA", False),
     ]
     said = speed_blocks(horizon, nav)[0].text
-    assert "at 2 of the 5 steps; the others: 2 (INS only), 3 (MA), 5 (MA)." in said
+    assert "at 2 of the 6 steps; the others: 2 (INS only), 3 (MA), 5-6 (MA)." in said

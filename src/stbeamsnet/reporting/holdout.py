@@ -8,7 +8,7 @@ import numpy as np
 from stbeamsnet.data.levelling import label
 from stbeamsnet.names import ORACLE, track_label
 from stbeamsnet.names import label as method_label
-from stbeamsnet.reporting.spread import lost_steps, lowest_per_step
+from stbeamsnet.reporting.spread import lowest_sentence
 
 TITLE = "Missions no choice has seen"
 RULE = "a new holdout.seed for every new configuration; never tune on it"
@@ -64,18 +64,9 @@ def markdown(result: dict) -> str:
 
 
 def lowest_markdown(horizon: dict, navigation: dict) -> list[str]:
-    """Return the steps of the long outages at which an ST-BeamsNet forecaster or aided filter has the hold-out's
+    """Return the steps of the hold-out's long outages at which an ST-BeamsNet forecaster or aided filter has the
     lowest speed RMSE, and who has it at the others."""
-    if not all("speed_rmse_mps" in t for t in navigation["tracks"].values()):
-        return []
-    lowest = lowest_per_step(horizon, navigation)
-    lost = lost_steps(lowest)
-    return [
-        "",
-        "Of all the forecasters and the aided filters' velocity (the true DVL's floor aside), an ST-BeamsNet one has "
-        f"the hold-out's lowest speed RMSE at {sum(st for _, st in lowest)} of the {len(lowest)} steps"
-        + (f"; the others: {', '.join(lost)}." if lost else "."),
-    ]
+    return ["", lowest_sentence(horizon, navigation)]
 
 
 def side_by_side(first: str, word: str, times: list, extra: list[str]) -> list[str]:

@@ -116,9 +116,8 @@ def write_plot_data(inputs: Inputs, shown: list[str], folder: Path) -> dict[str,
         frames["navigation"] = pd.DataFrame(
             {"horizon_s": nav["steps"], **{m: t["curve_m"] for m, t in nav["tracks"].items()}}
         )
-        speeds = {m: t["speed_rmse_mps"] for m, t in nav["tracks"].items() if "speed_rmse_mps" in t}
-        if speeds:
-            frames["navigation_speed"] = pd.DataFrame({"horizon_s": nav["steps"], **speeds})
+        speeds = {m: t["speed_rmse_mps"] for m, t in nav["tracks"].items()}
+        frames["navigation_speed"] = pd.DataFrame({"horizon_s": nav["steps"], **speeds})
     names = {
         "density": "error_density.csv",
         "speed": "speed.csv",

@@ -96,48 +96,47 @@ def lowest_per_step(horizon: dict, nav: dict) -> list[tuple[str, bool]]:
     return out
 
 
-def runs(lowest: list[tuple[str, bool]]) -> list[tuple[int, int, str]]:
-    """Return the first and last step (1-based) and the name of each run of steps that no ST-BeamsNet one won."""
-    out = []
+def lowest_sentence(horizon: dict, nav: dict) -> str:
+    """Return at how many steps an ST-BeamsNet forecaster or aided filter has the lowest speed RMSE of all
+    (`lowest_per_step`), and who has it at the others, each run of steps once."""
+    lowest = lowest_per_step(horizon, nav)
+    lost: list[list] = []  # [first step, last step, name] of each run of steps lost
     for k, (name, st) in enumerate(lowest, start=1):
         if st:
             continue
-        if out and out[-1][1] == k - 1 and out[-1][2] == name:
-            out[-1] = (out[-1][0], k, name)
+        if lost and lost[-1][1] == k - 1 and lost[-1][2] == name:
+            lost[-1][1] = k
         else:
-            out.append((k, k, name))
-    return out
-
-
-def lost_steps(lowest: list[tuple[str, bool]]) -> list[str]:
-    """Return "a-b (name)" for each run of steps that no ST-BeamsNet one won."""
-    return [f"{a}-{b} ({name})" if b > a else f"{a} ({name})" for a, b, name in runs(lowest)]
+            lost.append([k, k, name])
+    said = [f"{a}-{b} ({name})" if b > a else f"{a} ({name})" for a, b, name in lost]
+    won = sum(st for _, st in lowest)
+    return (
+        f"Of all the forecasters and aided filters (the oracle and the true DVL's floor aside), an ST-BeamsNet one "
+        f"has the lowest speed RMSE at {won} of the {len(lowest)} steps"
+        + (f"; the others: {', '.join(said)}." if said else ".")
+    )
 
 
 def speed_blocks(horizon: dict | None, nav: dict) -> list[Block]:
     """Return the aided filters' speed RMSE at a few steps beside the best forecaster's, and the steps at which an
     ST-BeamsNet forecaster or filter has the lowest of all."""
-    tracks = {t: s for t, s in nav["tracks"].items() if t != DVL and "speed_rmse_mps" in s}
-    if horizon is None or not tracks:
+    if horizon is None:
         return []
-    lowest = lowest_per_step(horizon, nav)
-    steps = [k for k in (*COST_LENGTHS_S, len(lowest)) if k <= len(lowest)]
+    tracks = {t: s for t, s in nav["tracks"].items() if t != DVL}
+    last = len(nav["steps"])
     rows = []
-    for k in sorted(set(steps)):
+    for k in sorted({k for k in (*COST_LENGTHS_S, last) if k <= last}):
         forecasters = {m: c["rmse"][k - 1] for m, c in horizon["methods"].items() if m != ORACLE}
         m = min(forecasters, key=forecasters.get)
         cells = [fmt(s["speed_rmse_mps"][k - 1], 4) for s in tracks.values()] + [fmt(forecasters[m], 4)]
         low = min(range(len(cells)), key=lambda j: float(cells[j]))
         cells[low] = f"**{cells[low]}**"
         rows.append([str(k), *cells, label(m)])
-    won = sum(st for _, st in lowest)
-    lost = lost_steps(lowest)
     return [
         text(
             "The aided filters' velocity against the forecasters' own: speed RMSE [m/s] at a few steps of the long "
-            "outages, the best forecaster of the section on longer outages beside them, the lowest in bold. Of all "
-            f"the forecasters and aided filters, an ST-BeamsNet one has the lowest speed RMSE at {won} of the "
-            f"{len(lowest)} steps" + (f"; the others: {', '.join(lost)}." if lost else ".")
+            "outages, the best forecaster of the section on longer outages beside them, the lowest in bold. "
+            + lowest_sentence(horizon, nav)
         ),
         table(["step", *[f"{track_label(t)} [m/s]" for t in tracks], "best forecaster [m/s]", "best forecaster"], rows),
     ]
