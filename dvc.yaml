@@ -120,6 +120,7 @@ stages:
       - paper_setup
       - seed                  # the test noise draws
       - evaluate.noise_draws
+      - evaluate.prior_epochs
       - dataset.train_on
       - dataset.noise
       - ingest.window

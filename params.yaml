@@ -189,8 +189,9 @@ evaluate:
   noise_draws: 5
   bootstrap: 2000
   block_epochs: 10
+  prior_epochs: 10
 holdout:
-  seed: 3044
+  seed: 3045
   n_missions: 9
   dir: data/holdout
   out_md: reports/holdout.md

@@ -161,9 +161,11 @@ evaluate:
   noise_draws: 5          # test DVL noise realisations per outage epoch; draw 0 is the dataset's (the paper's protocol)
   bootstrap: 2000         # cluster-bootstrap resamples of every confidence interval
   block_epochs: 10        # a fold's CIs resample blocks of this many consecutive outage epochs
+  prior_epochs: 10        # nu0: a mission's one-step errors before an outage rescale its sigmas, against a prior worth
+                          # this many epochs (evaluation/adaptive.py; chosen by validation); null: the fold's scales alone
 
 holdout:                  # `make holdout` after `make repro`: the frozen configuration scored, once, on missions no choice has seen
-  seed: 3044              # the hold-out's simulate seed: a fresh one for every new configuration; never tuned on (a
+  seed: 3045              # the hold-out's simulate seed: a fresh one for every new configuration; never tuned on (a
                           # section of its own, not simulate.*: changing it changes no DVC stage's params)
   n_missions: 9           # simulated with simulate.* and this seed, named Holdout1..N (as many as the folds)
   dir: data/holdout       # raw/ (the simulator's layout), ingested/, dataset/

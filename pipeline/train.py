@@ -23,6 +23,7 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import load
 from stbeamsnet.data.split import read_folds, read_stats
 from stbeamsnet.errors import ConfigError, one_line_errors
+from stbeamsnet.evaluation.adaptive import check_prior
 from stbeamsnet.evaluation.evaluate import EvaluateConfig, evaluate, evaluate_horizon, validation_lines
 from stbeamsnet.evaluation.horizon import HorizonConfig, check_horizon
 from stbeamsnet.model.network import ModelConfig
@@ -58,6 +59,7 @@ def main(cfg) -> None:
     horizon = to_dataclass(HorizonConfig, cfg.horizon, "horizon")
     check_horizon(horizon)
     scoring = to_dataclass(EvaluateConfig, cfg.evaluate, "evaluate")
+    check_prior(scoring.prior_epochs)
     noise = to_dataclass(NoiseConfig, cfg.dataset.noise, "dataset.noise")
     if train.fold != "all" and train.fold not in cfg.split.test_missions:
         raise ConfigError(
@@ -104,6 +106,7 @@ def main(cfg) -> None:
                     horizon_s=horizon.max_s,
                     window=cfg.ingest.window,
                     export=exports(settings, seed),
+                    prior_epochs=scoring.prior_epochs,
                 )
                 outputs = FoldOutputs.under(root, cfg.paths, name, seed, setup)
                 entries.append(Entry(run, stats[name], outputs, track))

@@ -66,6 +66,7 @@ def entry(tmp_path_factory):
         draw_seed=42,
         imu_len=2 * WINDOW,
         window=WINDOW,
+        prior_epochs=30.0,
     )
     outputs = FoldOutputs.under(folder, _Paths, "M1", 1)
     run_fold(samples, run, fit_stats(train["imu"], train["target"]), outputs, track, progress=False)
@@ -94,6 +95,16 @@ def test_the_onnx_file_forecasts_the_folds_test_samples_as_the_module(entry):
     # The tiny test mission lies partly outside the fit missions' DVL range: both files answer MA there.
     assert flag.tolist() == flag_ts.tolist() and 0 < (flag == 0).sum() < len(flag)
     np.testing.assert_allclose(v, v_ts, rtol=0, atol=1e-5)
+
+
+def test_the_onnx_file_carries_the_missions_variance_ratio_of_the_validation_scores(entry):
+    outputs, _, _ = entry
+    scores = json.loads(outputs.validation.read_text())
+    spread = OnnxForecast(outputs.model_dir / "model.onnx").meta["uncertainty"]
+    assert spread["prior_epochs"] == scores["prior_epochs"] == 30.0
+    assert spread["residual_variance"] == scores["residual_variance"]["st_beamsnet"]
+    assert spread["ma_residual_variance"] == scores["residual_variance"]["ma"]
+    assert "sqrt(rho)" in spread["meaning"]
 
 
 def test_the_run_has_its_model_registered_its_dataset_and_its_source(entry):

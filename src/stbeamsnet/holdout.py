@@ -37,6 +37,7 @@ from stbeamsnet.data.sensors import write_missions
 from stbeamsnet.data.simulate import SimConfig
 from stbeamsnet.data.split import newest_imu
 from stbeamsnet.errors import ConfigError, InputError
+from stbeamsnet.evaluation.adaptive import adapt, one_step_residuals
 from stbeamsnet.evaluation.baselines import BASELINES
 from stbeamsnet.evaluation.combination import WEIGHT_KEYS, combine
 from stbeamsnet.evaluation.coverage import calibrate
@@ -85,7 +86,7 @@ PREFIX = "Holdout"  # the hold-out's missions are Holdout1..N, never a developme
 
 @dataclass(frozen=True)
 class HoldoutConfig:
-    seed: int = 3044  # the hold-out's simulate seed: a fresh seed for every new configuration; never tuned on
+    seed: int = 3045  # the hold-out's simulate seed: a fresh seed for every new configuration; never tuned on
     n_missions: int = 9
     dir: str = "data/holdout"  # raw/ (the simulator's TrajectoryK layout), ingested/ and dataset/ (HoldoutK)
     out_md: str = "reports/holdout.md"
@@ -271,7 +272,8 @@ def horizon_all(
     (fitted_beside's, per module) each configured run's Kalman filter, MA-turn and ST-BeamsNet + MA-turn come with
     what it fitted.
     Beside it, each configured run's whole table and filter: every method's forecast with its standard deviation
-    calibrated on the run's validation missions, as the train stage writes a test mission's (navigation_scores)."""
+    at the mission's own level (evaluation/adaptive.py, where the run adapted its own) and calibrated on the run's
+    validation missions, as the train stage writes a test mission's (navigation_scores)."""
     from tqdm import tqdm
 
     tables: dict[str, list[pd.DataFrame]] = {}
@@ -285,6 +287,10 @@ def horizon_all(
         if scores is not None:
             for name in PARTNERS:
                 table = combine(table, scores[WEIGHT_KEYS[name]], name)
+            if "prior_epochs" in scores:  # each mission's own level first, as the train stage adapts a test mission's
+                weights = {name: scores[WEIGHT_KEYS[name]] for name in PARTNERS}
+                residuals = one_step_residuals(module, long, noise, seed, method, kf, turn, weights)
+                table = adapt(table, residuals, scores["residual_variance"], scores["prior_epochs"])
             table = calibrate(table, scores["variance_scales"], scores["variance_dof"])
             whole.append((table, kf))
         kept = [method, *PARTNERS, KF, MA_TURN] if scores is not None else [method]

@@ -7,10 +7,11 @@ import pandas as pd
 import pytest
 import torch
 
-from stbeamsnet.data.beams import NoiseConfig
-from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows, mission_seed
+from stbeamsnet.data.beams import NoiseConfig, unit_under_test
+from stbeamsnet.data.dataset import DatasetConfig, OutageConfig, build_windows, draw_rng, mission_seed
 from stbeamsnet.data.samples import concat
 from stbeamsnet.data.split import fit_stats, fold_samples, make_folds, newest_imu
+from stbeamsnet.evaluation.adaptive import MEASURED
 from stbeamsnet.evaluation.folds import FoldOutputs, FoldRun, run_fold
 from stbeamsnet.evaluation.metrics import speed_metrics
 from stbeamsnet.evaluation.turn import TurnModel, fit_turn
@@ -39,10 +40,10 @@ def make_samples() -> dict:
 
 
 def train_entries(
-    samples: dict, folder, seeds=(1, 2), draws: int = 3, validation: bool = False
+    samples: dict, folder, seeds=(1, 2), draws: int = 3, validation: bool = False, prior_epochs: float | None = None
 ) -> dict[int, FoldOutputs]:
     """Train fold M1 once per seed (fresh noise every epoch) and score it under `draws` noise draws; with
-    `validation`, also write the validation missions' scores."""
+    `validation`, also write the validation missions' scores; `prior_epochs`: the mission scale's nu0."""
     fold = make_folds(MISSIONS, ["M1"], 1)[0]
     train, _, _ = fold_samples(samples, fold, "all")
     stats = fit_stats(train["imu"], train["target"])
@@ -60,6 +61,7 @@ def train_entries(
             draw_seed=42,
             imu_len=2 * WINDOW,
             window=WINDOW,
+            prior_epochs=prior_epochs,
         )
         outputs = FoldOutputs.under(folder, _Paths, "M1", seed)
         outputs = FoldOutputs(
@@ -148,3 +150,27 @@ def test_the_validation_scores_read_the_validation_mission_alone(tmp_path):
     z2 /= long[std_columns("st_beamsnet")].to_numpy() ** 2
     np.testing.assert_allclose(pd.DataFrame(z2).groupby(long["step"].to_numpy()).mean(), 1.0, rtol=1e-3)
     assert (long[dof_columns("st_beamsnet")].to_numpy() >= 1).all()
+
+
+def test_the_mission_scale_rescales_sigmas_from_the_measured_epochs_alone(tmp_path):
+    samples = make_samples()
+    plain = train_entries(samples, tmp_path / "plain", seeds=(1,), validation=True)[1]
+    adapted = train_entries(samples, tmp_path / "adapted", seeds=(1,), validation=True, prior_epochs=30.0)[1]
+    scores = json.loads(adapted.validation.read_text())
+    assert scores["prior_epochs"] == 30.0 and "prior_epochs" not in json.loads(plain.validation.read_text())
+    c = scores["residual_variance"]
+    assert set(c) == {"st_beamsnet", "st_beamsnet_ma", "st_beamsnet_turn", "ma", "ma_turn", "kf"}
+    # MA's one-step residual: the mean of the past vectors against the vector measured at every non-outage epoch
+    # of the validation mission, under the residuals' own noise draw.
+    fold = make_folds(MISSIONS, ["M1"], 1)[0]
+    rows = np.isin(samples["mission"], fold.val) & ~samples["is_outage"]
+    (mission,) = fold.val
+    vector = unit_under_test(samples["target"][rows].astype(np.float64), NoiseConfig(), draw_rng(42, mission, MEASURED))
+    expected = ((samples["dvl_past"][rows].mean(axis=1) - vector) ** 2).mean(axis=0)
+    np.testing.assert_allclose(c["ma"], expected, rtol=1e-6)
+    # Only the sigmas move: every forecast is the plain run's, and the test mission's MA sigmas differ by outage.
+    a, b = pd.read_csv(plain.forecasts), pd.read_csv(adapted.forecasts)
+    forecast = [c for m in ("st_beamsnet", "ma", "kf") for c in columns(m)]
+    pd.testing.assert_frame_equal(a[forecast], b[forecast])
+    ratio = b[std_columns("ma")].to_numpy() / a[std_columns("ma")].to_numpy()
+    assert np.ptp(ratio, axis=0).min() > 0.01

@@ -4,13 +4,16 @@ from dataclasses import asdict
 
 import numpy as np
 import onnx
+import pandas as pd
 import pytest
 import torch
 
+from stbeamsnet.evaluation.adaptive import mission_ratio
 from stbeamsnet.model.export import ONNX_FLAGS, export_onnx, export_torchscript, input_ranges, load_exported
 from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.runtime import LEVELS, OnnxForecast
 from stbeamsnet.model.training import ForecastModule, forecast
+from stbeamsnet.names import MODEL, columns
 from tables import DVL, STATS
 from tables import IMU as RAW
 
@@ -179,3 +182,22 @@ def test_the_forecasts_t_is_read_from_the_files_metadata_per_step_and_flag(expor
     runtime, flag = OnnxForecast(path), np.array([0, 1])
     np.testing.assert_array_equal(runtime.dof(flag), [[15.0, 16.0, 17.0], [9.0, 9.0, 9.0]])
     np.testing.assert_array_equal(runtime.dof(flag, step=7), [[5.0, 6.0, 7.0], [4.0, 4.0, 4.0]])  # the last step's
+
+
+def test_a_missions_variance_ratio_is_read_from_the_files_metadata_as_the_scoring_computes_it(exported, tmp_path):
+    module, bare, _ = exported
+    rng = np.random.default_rng(3)
+    r = rng.normal(0, 0.05, (40, 3))
+    np.testing.assert_array_equal(OnnxForecast(bare).mission_ratio(r), np.ones(3))  # no constants: no rescaling
+    spread = {"residual_variance": [1e-3, 2e-3, 4e-3], "ma_residual_variance": [5e-3] * 3, "prior_epochs": 30.0}
+    path = export_onnx(module, tmp_path / "model.onnx", {"uncertainty": spread}, ranges=input_ranges(IMU, DVL))
+    runtime = OnnxForecast(path)
+    residuals = pd.DataFrame({"mission": "a", "t_s": np.arange(40.0)})
+    residuals[columns(MODEL)] = r
+    later = pd.DataFrame({"mission": ["a"], "t_s": [40.0]})  # the first missing epoch after all 40
+    scored = mission_ratio(later, residuals, spread["residual_variance"], MODEL, 30.0)[0]
+    np.testing.assert_allclose(runtime.mission_ratio(r), scored, rtol=1e-12)
+    residuals[columns(MODEL)] = r * 3
+    ma = mission_ratio(later, residuals, spread["ma_residual_variance"], MODEL, 30.0)[0]
+    np.testing.assert_allclose(runtime.mission_ratio(r * 3, ma=True), ma, rtol=1e-12)
+    assert (runtime.mission_ratio(r * 3, ma=True) != runtime.mission_ratio(r * 3)).all()

@@ -52,6 +52,7 @@ class EvaluateConfig:
     noise_draws: int = 5  # test DVL noise realisations per outage epoch; draw 0 is the dataset's (the paper's)
     bootstrap: int = 2000  # resamples of every confidence interval
     block_epochs: int = 10  # a fold's CIs resample blocks of this many consecutive outage epochs
+    prior_epochs: float | None = 10.0  # nu0 of a mission's own uncertainty scale (evaluation/adaptive.py); None: off
 
 
 @dataclass(frozen=True)

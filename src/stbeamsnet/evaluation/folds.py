@@ -28,6 +28,7 @@ from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import Fold, fold_samples, newest_imu
 from stbeamsnet.errors import ConfigError
+from stbeamsnet.evaluation.adaptive import adapt, one_step_residuals, residual_variance
 from stbeamsnet.evaluation.combination import WEIGHT_KEYS, combination_weights, combine
 from stbeamsnet.evaluation.coverage import calibrate, variance_dof, variance_scales
 from stbeamsnet.evaluation.forecasts import draw_predictions, horizon_table, table_metrics
@@ -83,6 +84,7 @@ class FoldRun:
     horizon_s: int = 30
     window: int = 100  # IMU samples per DVL interval (ingest.window): the Kalman filter's propagation step
     export: bool = True  # write model.ts and model.onnx and register the MLflow model (train.export)
+    prior_epochs: float | None = None  # nu0 of the mission's own uncertainty scale (evaluation/adaptive.py); None: off
 
 
 @dataclass(frozen=True)
@@ -171,8 +173,12 @@ def run_fold(
     if outputs.validation_horizon is not None:
         with atomic_file(outputs.validation_horizon) as f:
             calibrate(val_long, scales, validation["variance_dof"]).to_csv(f, index=False, float_format="%.6f")
+    mission = newest_imu(select(samples, samples["mission"] == fold.test), run.imu_len)
+    with one_thread():
+        residuals = mission_residuals(module, mission, run, kf, turn, validation)
+    c, dof = validation.get("residual_variance", {}), validation["variance_dof"]
     table = draw_predictions(module, test_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn)
-    table = calibrate(combined(table, validation), scales, validation["variance_dof"])
+    table = calibrate(adapt(combined(table, validation), residuals, c, run.prior_epochs), scales, dof)
     with atomic_file(outputs.forecasts) as f:
         table.to_csv(f, index=False, float_format="%.6f")
     metrics = table_metrics(pd.read_csv(outputs.forecasts).drop(columns="draw"))
@@ -180,11 +186,10 @@ def run_fold(
     curves = None
     with one_thread():
         if outputs.horizon is not None:
-            mission = newest_imu(select(samples, samples["mission"] == fold.test), run.imu_len)
             long = horizon_table(
                 module, mission, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn
             )
-            long = calibrate(combined(long, validation), scales, validation["variance_dof"])
+            long = calibrate(adapt(combined(long, validation), residuals, c, run.prior_epochs), scales, dof)
             with atomic_file(outputs.horizon) as f:
                 long.to_csv(f, index=False, float_format="%.6f")
             curves = horizon_metrics(pd.read_csv(outputs.horizon), nav_frame=False)
@@ -194,7 +199,7 @@ def run_fold(
         onnx_path = None
         if run.export:
             meta = {"fold": fold.name, "fit_missions": list(fold.fit), "seed": run.seed, "method": run.method}
-            meta["uncertainty"] = sigma_meta(scales, validation["variance_dof"], run)
+            meta["uncertainty"] = sigma_meta(scales, validation, run)
             ranges = input_ranges(train_s["imu"], train_s["dvl_past"])
             export_torchscript(module, outputs.model_dir / "model.ts", meta, ranges=ranges)
             onnx_path = export_onnx(module, outputs.model_dir / "model.onnx", meta, ranges=ranges)
@@ -270,6 +275,10 @@ def validation_scores(
             table = combine(table, weights[name], name)
             w = np.asarray(weights[name][0])
             one_epoch[name] = w * one_epoch[MODEL] + (1 - w) * one_epoch[partner]
+    if run.prior_epochs is not None:  # each outage's sigmas at its mission's own level before the scales are fitted
+        residuals = mission_residuals(module, long, run, kf, turn, {WEIGHT_KEYS[n]: w for n, w in weights.items()})
+        c = residual_variance(residuals)
+        table = adapt(table, residuals, c, run.prior_epochs)
     curves = horizon_metrics(table, nav_frame=False)
     scales = variance_scales(table)
     rmse = {m: speed_metrics(val_s["target"], v)["rmse"] for m, v in one_epoch.items()}
@@ -287,8 +296,21 @@ def validation_scores(
     }
     if turn is not None:
         scores["ma_turn"] = turn.as_dict()
+    if run.prior_epochs is not None:
+        scores["residual_variance"], scores["prior_epochs"] = c, run.prior_epochs
     scores.update({WEIGHT_KEYS[name]: w for name, w in weights.items()})
     return scores, scales, table
+
+
+def mission_residuals(
+    module, mission: dict, run: FoldRun, kf: KalmanFilter, turn: TurnModel | None, validation: dict
+) -> pd.DataFrame:
+    """Return every method's one-step residuals at the measured epochs of a mission's samples (evaluation/adaptive.py),
+    the combinations' by the weights in `validation`; an empty table where run.prior_epochs is None (no adaptation)."""
+    if run.prior_epochs is None:
+        return pd.DataFrame({"mission": [], "t_s": []})
+    weights = {name: validation[key] for name, key in WEIGHT_KEYS.items() if key in validation}
+    return one_step_residuals(module, mission, run.noise, run.draw_seed, run.method, kf, turn, weights)
 
 
 def combined(table: pd.DataFrame, validation: dict) -> pd.DataFrame:
@@ -299,10 +321,19 @@ def combined(table: pd.DataFrame, validation: dict) -> pd.DataFrame:
     return table
 
 
-def sigma_meta(scales: dict, dofs: dict, run: FoldRun) -> dict:
+def sigma_meta(scales: dict, validation: dict, run: FoldRun) -> dict:
     """Return what the exported files carry to give a forecast's distribution (runtime.OnnxForecast.sigma and
     .dof): the network's scale and degrees of freedom per outage step and axis, and what MA's need, all
-    calibrated on the validation missions (evaluation/coverage.py)."""
+    calibrated on the validation missions (evaluation/coverage.py); with the mission's own scale
+    (evaluation/adaptive.py), its c and nu0 (runtime.OnnxForecast.mission_ratio)."""
+    dofs = validation["variance_dof"]
+    adaptive = {}
+    if "residual_variance" in validation:
+        adaptive = {
+            "residual_variance": validation["residual_variance"][run.method],
+            "ma_residual_variance": validation["residual_variance"][MA],
+            "prior_epochs": validation["prior_epochs"],
+        }
     return {
         "sigma_mps": np.sqrt(scales[run.method]).tolist(),
         "dof": dofs[run.method],
@@ -312,7 +343,15 @@ def sigma_meta(scales: dict, dofs: dict, run: FoldRun) -> dict:
         "meaning": "the forecast is sigma times a Student-t of dof degrees of freedom per axis. sigma_mps[j], "
         "dof[j]: the network's at outage step j (0: the first missing epoch) [m/s], calibrated on the fold's "
         "validation missions; a flagged row (MA) gets sigma sqrt((dvl_variance + var(dvl)) / n * ma_scale[j]) "
-        "and ma_dof[j]",
+        "and ma_dof[j]"
+        + (
+            "; either times sqrt(rho), rho = (prior_epochs + sum r^2 / residual_variance) / (prior_epochs + N) per "
+            "axis over the N one-step residuals r = forecast - measured DVL of the mission so far (MA's: "
+            "ma_residual_variance)"
+            if adaptive
+            else ""
+        ),
+        **adaptive,
     }
 
 

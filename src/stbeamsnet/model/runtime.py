@@ -84,6 +84,19 @@ class OnnxForecast:
         ma = np.sqrt((np.asarray(spread["dvl_variance"]) + dvl.var(axis=1)) / dvl.shape[1] * ma_scale[j])
         return np.where(np.asarray(flag)[:, None] == 0, network[j], ma).astype(np.float32)
 
+    def mission_ratio(self, residuals: np.ndarray, ma: bool = False) -> np.ndarray:
+        """Return rho (3,), the mission's own variance ratio that `sigma` is to be multiplied by the root of
+        (evaluation/adaptive.py), from the network's (MA's with `ma`) one-step residuals so far (N, 3): its
+        forecast minus the DVL vector then measured, at every epoch the DVL measured before the outage. 1 for a
+        file without the ratio's constants, or before any residual."""
+        spread = self.meta.get("uncertainty", {})
+        if "prior_epochs" not in spread:
+            return np.ones(3)
+        c = np.asarray(spread["ma_residual_variance" if ma else "residual_variance"], np.float64)
+        r2 = np.asarray(residuals, np.float64).reshape(-1, 3) ** 2 / c
+        nu0 = float(spread["prior_epochs"])
+        return (nu0 + r2.sum(axis=0)) / (nu0 + len(r2))
+
     def dof(self, flag: np.ndarray, step: int = 0) -> np.ndarray:
         """Return the degrees of freedom (B, 3) of the forecasts' Student-t at outage step `step`: the network's
         (meta.json's uncertainty), MA's where the flag is not 0; with `sigma`, the central interval of level p is

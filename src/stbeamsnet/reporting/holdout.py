@@ -108,10 +108,12 @@ def coverage_markdown(coverage: dict) -> list[str]:
         "",
         "## How sure each forecast is",
         "",
-        "Each method's standard deviation through the same outages, calibrated on each configured run's validation "
-        "missions as the train stage calibrates a test mission's (a variance scale per step and axis, the forecast "
-        "sigma times a Student-t of its degrees of freedom). Coverage [%] of the central 68.27 % / 95.45 % "
-        "intervals, pooled over the axes; the folds' figures are the evaluate stage's (horizon.json).",
+        "Each method's standard deviation through the same outages, rescaled to each mission's own level by its "
+        "one-step errors before each outage where the run was (`evaluate.prior_epochs`) and calibrated on each "
+        "configured run's validation missions, as the train stage does a test mission's (a variance scale per step "
+        "and axis, the forecast sigma times a Student-t of its degrees of freedom). Coverage [%] of the central "
+        "68.27 % / 95.45 % intervals, pooled over the axes; the folds' figures are the evaluate stage's "
+        "(horizon.json).",
         "",
         *side_by_side("method", "at", steps, []),
     ]

@@ -69,7 +69,9 @@ def build(inputs: Inputs, figures: dict[str, Path], traces: dict[str, Path]) -> 
         + trace_section(traces)
         + horizon_section(inputs.horizon, names, figures.get("rmse"))
         + cost_section(inputs.horizon, names, figures.get("distance"))
-        + uncertainty_section(inputs.metrics, inputs.horizon, figures.get("reliability"))
+        + uncertainty_section(
+            inputs.metrics, inputs.horizon, figures.get("reliability"), params.get("evaluate", {}).get("prior_epochs")
+        )
         + navigation_section(
             inputs.navigation, {k: figures[k] for k in ("navigation", "plan") if k in figures}, inputs.horizon
         )

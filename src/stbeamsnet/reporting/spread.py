@@ -11,9 +11,12 @@ from stbeamsnet.reporting.render import Block, heading, image, table, text
 STEPS = ("1", "10", "30", "60")  # the outage steps the goal names, those the horizon has
 
 
-def uncertainty_section(metrics: dict, horizon: dict | None, figure: Path | None) -> list[Block]:
+def uncertainty_section(
+    metrics: dict, horizon: dict | None, figure: Path | None, prior_epochs: float | None = None
+) -> list[Block]:
     """Return the uncertainty section: coverage, NLL, CRPS and sharpness at one missing epoch, the coverage at a
-    few steps of the long outages, and the reliability diagram."""
+    few steps of the long outages, and the reliability diagram; `prior_epochs`: evaluate.prior_epochs, the mission
+    scale's nu0 (None: no mission scale)."""
     blocks = [heading("How sure each forecast is: coverage of its standard deviation")]
     one = metrics.get("uncertainty")
     if not one:
@@ -25,7 +28,17 @@ def uncertainty_section(metrics: dict, horizon: dict | None, figure: Path | None
             "to the fold's validation missions (a variance scale, never the test mission). That scale comes from "
             "one mission's few outages, so a forecast is sigma times a Student-t of the scale's effective degrees of "
             "freedom (about the number of outages late in an outage, up to the number of rows at its first "
-            "step), not a Gaussian. A calibrated forecast covers 68.3 % and 95.4 % of the errors with its central "
+            "step), not a Gaussian. "
+            + (
+                "Before that scale, every outage's standard deviations are multiplied by the root of its mission's "
+                "own variance ratio: the method's one-step errors against the DVL measured before the outage, over "
+                "those of the validation mission, shrunk towards 1 by a prior worth "
+                f"{prior_epochs:g} epochs (`evaluate.prior_epochs`), since missions differ more than one validation "
+                "mission shows. "
+                if prior_epochs is not None
+                else ""
+            )
+            + "A calibrated forecast covers 68.3 % and 95.4 % of the errors with its central "
             "intervals of those levels (sigma times the t's quantiles). NLL and CRPS (`scoringrules`, of that t) are "
             "per axis and averaged; lower is better for both, and for the sharpness (the mean sigma) at equal "
             "coverage."
