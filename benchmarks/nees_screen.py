@@ -1,24 +1,41 @@
-"""Print the navigation EKF's mean NEES on a validation mission before and after a covariance scale fitted on another.
+"""Print the navigation EKF's mean NEES on a validation mission calibrated as a test mission is: on another fold's.
 
     python benchmarks/nees_screen.py [project]    # default: this repository, after `dvc repro`
 
-For every fold, each track's EKF runs through the first seed's validation missions' long outages (the train
-stage's <run>.validation.csv) and gives its position covariance scale per step (navigation/outages.py,
-`nees_scales`: the mean horizontal NEES over 2). A scale fitted on one fold's validation missions is then applied
-to every other fold's: fitted on one mission, scored on another, which is what a test mission is to its fold.
-Printed per track: the mean NEES after each navigate.outage_s, uncalibrated and so calibrated, averaged over the
-(fitted, scored) pairs of folds; a consistent filter's is 2. No test mission is read.
+A test mission's tracks are aided by forecasts whose sigmas its fold's validation mission calibrated (the mission's
+own level, evaluation/adaptive.py, then the variance scales, coverage.py), and their position covariance is scaled
+by the mean NEES of the same fold's tracks through that validation mission (navigation/outages.py, `nees_scales`).
+Here each fold a plays the fold and every other fold b's validation mission the test mission: b's long-outage
+table (the first seed's models, recomputed as the train stage does) is adapted with a's residual variances and
+calibrated with a's scales, its tracks run, and their NEES scaled by a's. Printed per track: the mean NEES after
+each navigate.outage_s, uncalibrated and so calibrated, averaged over the (a, b) pairs; a consistent filter's is 2.
+Its first version scored b's tracks with the sigmas b's own validation mission calibrated, which hid how much a
+mission's forecast errors differ from another's (its figures were 2.0 to 3.7 on the simulator where the test
+folds' are 2.2 to 7.3). No test mission is read.
 """
 
 import argparse
 from pathlib import Path
 
 import numpy as np
+from mission_scale_screen import fold_residuals
+from partner_screen import validation_tables
 
 from stbeamsnet.config import load_params
+from stbeamsnet.data.beams import NoiseConfig
 from stbeamsnet.data.samples import load
+from stbeamsnet.evaluation.adaptive import adapt, residual_variance
+from stbeamsnet.evaluation.coverage import calibrate, variance_scales
+from stbeamsnet.evaluation.kalman import KalmanFilter
+from stbeamsnet.io import read_json
 from stbeamsnet.names import MODEL, run_name, track_label
-from stbeamsnet.navigation.outages import fold_offsets, nees_scales, offsets_without
+from stbeamsnet.navigation.outages import (
+    fold_offsets,
+    mean_scale,
+    offsets_without,
+    run_methods,
+    table_nees,
+)
 
 
 def main() -> None:
@@ -28,29 +45,57 @@ def main() -> None:
     root = args.project
     params = load_params(root / "params.yaml")
     paths, nav = params["paths"], params["navigate"]
+    nu0 = params["evaluate"].get("prior_epochs")
+    noise = NoiseConfig(**params["dataset"]["noise"])
+    seed = params["train"]["seeds"][0]
     samples = load(root / paths["dataset"] / "samples.npz")
     ingested = root / paths["ingested"]
     surfaces = fold_offsets(ingested, nav["max_clock_offset_s"])
-    runs = [(MODEL, run_name(params["train"]["seeds"][0]))]
-    scales = {}
-    for fold in params["split"]["test_missions"]:
-        offsets, _ = offsets_without(surfaces, fold, nav["max_clock_offset_s"])
-        args_ = (root / paths["horizon"], root / paths["fold_metrics"], ingested, samples, fold, runs, offsets)
-        scales[fold] = nees_scales(*args_)
-        print(f"{fold}: {len(scales[fold])} tracks", flush=True)
+    tables = {
+        f: t.reset_index(drop=True)
+        for f, t in validation_tables(root, params, seed, noise, params["evaluate"]["noise_draws"]).groupby("fold")
+    }
+    residuals = fold_residuals(root, params, seed, noise) if nu0 is not None else {f: None for f in tables}
+    kfs = {
+        f: KalmanFilter.from_dict(
+            read_json(root / paths["fold_metrics"] / f / f"{run_name(seed)}.validation.json")["kf"]
+        )
+        for f in tables
+    }
+    offsets = {f: offsets_without(surfaces, f, nav["max_clock_offset_s"])[0] for f in tables}
+    c = {f: residual_variance(residuals[f]) if nu0 is not None else {} for f in tables}
+    adapted = {a: adapt(tables[a], residuals[a], c[a], nu0) for a in tables}
+    scales = {a: variance_scales(adapted[a]) for a in tables}
+
+    def nees(a: str, b: str) -> dict[str, np.ndarray]:
+        """b's validation tracks with a's calibration: per track its NEES (K, L), b's outages pooled."""
+        table = calibrate(adapt(tables[b], residuals[b], c[a], nu0), scales[a])
+        _, methods = run_methods(table, MODEL, True)
+        parts = table_nees(table, kfs[b], samples, ingested, methods, offsets[b])
+        return {t: np.concatenate(p) for t, p in parts.items()}
+
+    own = {a: nees(a, a) for a in tables}  # what the navigate stage scales fold a's covariance by
+    fitted = {a: {t: mean_scale([v]) for t, v in own[a].items()} for a in tables}
+    print(f"fitted {len(fitted)} folds' position covariance scales", flush=True)
     lengths = nav["outage_s"]
+    raw = {t: {L: [] for L in lengths} for t in own[next(iter(own))]}
+    scored = {t: {L: [] for L in lengths} for t in raw}
+    for a in tables:
+        for b in tables:
+            if a == b:
+                continue
+            for t, v in nees(a, b).items():
+                for L in lengths:
+                    raw[t][L].append(v[:, L - 1].mean())
+                    scored[t][L].append(v[:, L - 1].mean() / fitted[a][t][L - 1])
+        print(f"{a}: scored on the other folds' validation missions", flush=True)
     print("\nMean NEES after each outage length (a consistent filter's: 2), uncalibrated -> calibrated on another")
-    print("fold's validation missions.")
+    print(f"fold's validation missions (evaluate.prior_epochs = {nu0}).")
     print("\n| track | " + " | ".join(f"{L} s" for L in lengths) + " |")
     print("|---|" + "---|" * len(lengths))
-    for track in next(iter(scales.values())):
-        pairs = [(scales[a][track], scales[b][track]) for a in scales for b in scales if a != b]
-        cells = []
-        for L in lengths:
-            raw = np.mean([2 * scored[L - 1] for _, scored in pairs])  # scored's mean NEES is twice its own scale
-            calibrated = np.mean([2 * scored[L - 1] / fitted[L - 1] for fitted, scored in pairs])
-            cells.append(f"{raw:.2f} -> {calibrated:.2f}")
-        print(f"| {track_label(track)} | " + " | ".join(cells) + " |")
+    for t in raw:
+        cells = [f"{np.mean(raw[t][L]):.2f} -> {np.mean(scored[t][L]):.2f}" for L in lengths]
+        print(f"| {track_label(t)} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

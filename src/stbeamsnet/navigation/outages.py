@@ -298,6 +298,27 @@ def run_methods(table: pd.DataFrame, network: str, first: bool) -> tuple[list[st
     return seeded, [*seeded, *others]
 
 
+def table_nees(
+    table: pd.DataFrame,
+    kf: KalmanFilter,
+    samples: dict,
+    ingested_dir: Path,
+    methods: list[str],
+    offsets: ClockOffsets,
+) -> dict[str, list[np.ndarray]]:
+    """Return per track (INS, DVL, every method of `methods`) the horizontal NEES (K, L) of its EKF through each
+    mission's long outages in a long-outage table, a mission after another."""
+    nees: dict[str, list[np.ndarray]] = {}
+    for mission, rows in table.groupby("mission", sort=False):
+        ingested = Path(ingested_dir) / f"{mission}.parquet"
+        *gt, _ = gt_track(ingested)
+        rows = rows.reset_index(drop=True)
+        out, _ = mission_tracks(rows, samples, gt, kf, methods, offsets, read_gt_attitude(ingested))
+        for track, t in out.items():
+            nees.setdefault(track, []).append(horizontal_nees(t["error"], t["cov"]))
+    return nees
+
+
 def nees_scales(
     horizon_dir: Path,
     validation_dir: Path,
@@ -313,15 +334,15 @@ def nees_scales(
     for i, (network, name) in enumerate(runs):
         table, kf = run_table(horizon_dir, validation_dir, fold, name, ".validation")
         seeded, methods = run_methods(table, network, i == 0)
-        for mission, rows in table.groupby("mission", sort=False):
-            ingested = Path(ingested_dir) / f"{mission}.parquet"
-            *gt, _ = gt_track(ingested)
-            rows = rows.reset_index(drop=True)
-            out, _ = mission_tracks(rows, samples, gt, kf, methods, offsets, read_gt_attitude(ingested))
-            for track, t in out.items():
-                if i == 0 or track in seeded:
-                    nees.setdefault(track, []).append(horizontal_nees(t["error"], t["cov"]))
-    return {t: np.maximum(np.concatenate(parts).mean(axis=0) / 2, np.finfo(float).tiny) for t, parts in nees.items()}
+        for track, parts in table_nees(table, kf, samples, ingested_dir, methods, offsets).items():
+            if i == 0 or track in seeded:
+                nees.setdefault(track, []).extend(parts)
+    return {t: mean_scale(parts) for t, parts in nees.items()}
+
+
+def mean_scale(nees: list[np.ndarray]) -> np.ndarray:
+    """Return the scale (L,) that makes the mean of the NEES (K, L) arrays 2 at each step (a consistent filter's)."""
+    return np.maximum(np.concatenate(nees).mean(axis=0) / 2, np.finfo(float).tiny)
 
 
 def calibrated(out: dict, scales: dict[str, np.ndarray] | None) -> dict:
