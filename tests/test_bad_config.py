@@ -31,6 +31,7 @@ def stage(name: str, *overrides: str) -> subprocess.CompletedProcess:
         ("train", ["train.fold=Trajectory99"], "train.fold: Trajectory99 is not in split.test_missions"),
         ("train", ["train.seed=7"], "train.seed must be one of the seeds ([42, 43, 44]), got 7"),
         ("train", ["train.export=last"], "train.export must be one of first, every, none, got 'last'"),
+        ("train", ["evaluate.prior_epochs=0"], "evaluate.prior_epochs must be > 0 epochs, or null"),
         ("train", ["mlflow.tracking_uri=http://127.0.0.1:9"], "mlflow.tracking_uri: http://127.0.0.1:9 is unreachable"),
         (
             "train",

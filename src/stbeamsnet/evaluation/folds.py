@@ -253,8 +253,9 @@ def validation_scores(
     filter's (and MA-turn's) speed RMSE [m/s] at every validation epoch, every method's speed RMSE per step of their
     long outages, the Kalman filter's constants, a configured run's MA-turn slopes and its combinations' weights
     (evaluation/combination.py); and the variance scales and their degrees of freedom (coverage.variance_scales,
-    coverage.variance_dof) that calibrate the test forecasts; and the long-outage table they were fitted on (its
-    sigmas before calibration)."""
+    coverage.variance_dof) that calibrate the test forecasts, fitted where run.prior_epochs is set on the outages'
+    sigmas at the mission's own level (evaluation/adaptive.py, with the residual variances c the test mission's
+    are taken against); and the long-outage table they were fitted on (its sigmas before calibration)."""
     missions = np.isin(samples["mission"], run.fold.val)
     long = newest_imu(select(samples, missions), run.imu_len)
     table = horizon_table(module, long, run.horizon_s, run.noise, run.draws, run.draw_seed, run.method, kf, turn)
