@@ -10,8 +10,8 @@ table (the first seed's models, recomputed as the train stage does) is adapted w
 calibrated with a's scales, its tracks run, and their NEES scaled by a's. Printed per track: the mean NEES after
 each navigate.outage_s, uncalibrated and so calibrated, averaged over the (a, b) pairs; a consistent filter's is 2.
 Its first version scored b's tracks with the sigmas b's own validation mission calibrated, which hid how much a
-mission's forecast errors differ from another's (its figures were 2.0 to 3.7 on the simulator where the test
-folds' are 2.2 to 7.3). No test mission is read.
+mission's forecast errors differ from another's (its aided tracks' figures were 2.0 to 3.7 on the simulator where
+the test folds' are 2.7 to 7.3). No test mission is read.
 """
 
 import argparse

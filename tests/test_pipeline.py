@@ -117,6 +117,13 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     report = (project / "reports/report.md").read_text()
     assert "## Noise floor" in report and "## Longer outages" in report and "## What the error costs" in report
     assert "## How sure each forecast is" in report and "figures/reliability.png" in report
+    # Every run's sigmas at its missions' own level: its validation scores keep c and nu0, and the report says so.
+    nu0 = params["evaluate"]["prior_epochs"]
+    scores = json.loads((project / "reports/fold_metrics" / folds[0] / f"seed{seeds[0]}.validation.json").read_text())
+    assert scores["prior_epochs"] == nu0 and {"st_beamsnet", "st_beamsnet_turn", "ma", "kf"} <= set(
+        scores["residual_variance"]
+    )
+    assert f"a prior worth {nu0:g} epochs" in report
     assert "## Navigating through the outage" in report and "figures/navigation_plan.png" in report
     assert report.startswith(
         "# ST-BeamsNet: forecasts during complete DVL outages (tiny profile, simulated missions)\n"
