@@ -100,6 +100,7 @@ navigate:
   - 30
   - 60
   max_clock_offset_s: 3.0
+  adaptive: true
 split:
   test_missions:
   - Trajectory1
@@ -191,7 +192,7 @@ evaluate:
   block_epochs: 10
   prior_epochs: 10
 holdout:
-  seed: 3045
+  seed: 3046
   n_missions: 9
   dir: data/holdout
   out_md: reports/holdout.md

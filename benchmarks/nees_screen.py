@@ -1,6 +1,7 @@
 """Print the navigation EKF's mean NEES on a validation mission calibrated as a test mission is: on another fold's.
 
     python benchmarks/nees_screen.py [project]    # default: this repository, after `dvc repro`
+    python benchmarks/nees_screen.py [project] --adaptive false    # every EKF without its NIS scale (ekf.py)
 
 A test mission's tracks are aided by forecasts whose sigmas its fold's validation mission calibrated (the mission's
 own level, evaluation/adaptive.py, then the variance scales, coverage.py), and their position covariance is scaled
@@ -8,7 +9,8 @@ by the mean NEES of the same fold's tracks through that validation mission (navi
 Here each fold a plays the fold and every other fold b's validation mission the test mission: b's long-outage
 table (the first seed's models, recomputed as the train stage does) is adapted with a's residual variances and
 calibrated with a's scales, its tracks run, and their NEES scaled by a's. Printed per track: the mean NEES after
-each navigate.outage_s, uncalibrated and so calibrated, averaged over the (a, b) pairs; a consistent filter's is 2.
+each navigate.outage_s, uncalibrated, calibrated by a's mean NEES over 2 alone, and by that times its predictive
+factor (the stage's), averaged over the (a, b) pairs; a consistent filter's is 2.
 Its first version scored b's tracks with the sigmas b's own validation mission calibrated, which hid how much a
 mission's forecast errors differ from another's (its aided tracks' figures were 2.0 to 3.7 on the simulator where
 the test folds' are 2.7 to 7.3). No test mission is read.
@@ -41,10 +43,14 @@ from stbeamsnet.navigation.outages import (
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("project", nargs="?", type=Path, default=Path(__file__).resolve().parents[1])
+    parser.add_argument(
+        "--adaptive", choices=("true", "false"), help="navigate.adaptive for every track (default: the project's)"
+    )
     args = parser.parse_args()
     root = args.project
     params = load_params(root / "params.yaml")
     paths, nav = params["paths"], params["navigate"]
+    adaptive = nav.get("adaptive", False) if args.adaptive is None else args.adaptive == "true"
     nu0 = params["evaluate"].get("prior_epochs")
     noise = NoiseConfig(**params["dataset"]["noise"])
     seed = params["train"]["seeds"][0]
@@ -67,34 +73,41 @@ def main() -> None:
     adapted = {a: adapt(tables[a], residuals[a], c[a], nu0) for a in tables}
     scales = {a: variance_scales(adapted[a]) for a in tables}
 
-    def nees(a: str, b: str) -> dict[str, np.ndarray]:
-        """b's validation tracks with a's calibration: per track its NEES (K, L), b's outages pooled."""
+    def nees(a: str, b: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """b's validation tracks with a's calibration: per track its NEES (K, L), b's outages pooled, and each row's
+        outage (K,)."""
         table = calibrate(adapt(tables[b], residuals[b], c[a], nu0), scales[a])
         _, methods = run_methods(table, MODEL, True)
-        parts = table_nees(table, kfs[b], samples, ingested, methods, offsets[b])
-        return {t: np.concatenate(p) for t, p in parts.items()}
+        parts, outages = table_nees(table, kfs[b], samples, ingested, methods, offsets[b], adaptive)
+        return {t: np.concatenate(p) for t, p in parts.items()}, np.concatenate(outages)
 
     own = {a: nees(a, a) for a in tables}  # what the navigate stage scales fold a's covariance by
-    fitted = {a: {t: mean_scale([v]) for t, v in own[a].items()} for a in tables}
+    fitted = {a: {t: mean_scale([v], [own[a][1]]) for t, v in own[a][0].items()} for a in tables}
+    plain = {a: {t: v.mean(axis=0) / 2 for t, v in own[a][0].items()} for a in tables}  # without predictive_factor
     print(f"fitted {len(fitted)} folds' position covariance scales", flush=True)
     lengths = nav["outage_s"]
-    raw = {t: {L: [] for L in lengths} for t in own[next(iter(own))]}
+    raw = {t: {L: [] for L in lengths} for t in own[next(iter(own))][0]}
+    by_plain = {t: {L: [] for L in lengths} for t in raw}
     scored = {t: {L: [] for L in lengths} for t in raw}
     for a in tables:
         for b in tables:
             if a == b:
                 continue
-            for t, v in nees(a, b).items():
+            for t, v in nees(a, b)[0].items():
                 for L in lengths:
                     raw[t][L].append(v[:, L - 1].mean())
+                    by_plain[t][L].append(v[:, L - 1].mean() / plain[a][t][L - 1])
                     scored[t][L].append(v[:, L - 1].mean() / fitted[a][t][L - 1])
         print(f"{a}: scored on the other folds' validation missions", flush=True)
-    print("\nMean NEES after each outage length (a consistent filter's: 2), uncalibrated -> calibrated on another")
-    print(f"fold's validation missions (evaluate.prior_epochs = {nu0}).")
+    print("\nMean NEES after each outage length (a consistent filter's: 2): uncalibrated -> calibrated on another")
+    print("fold's validation missions by their mean NEES over 2 alone -> and by its predictive factor, as the stage")
+    print(f"does (evaluate.prior_epochs = {nu0}, navigate.adaptive = {str(adaptive).lower()}).")
     print("\n| track | " + " | ".join(f"{L} s" for L in lengths) + " |")
     print("|---|" + "---|" * len(lengths))
     for t in raw:
-        cells = [f"{np.mean(raw[t][L]):.2f} -> {np.mean(scored[t][L]):.2f}" for L in lengths]
+        cells = [
+            f"{np.mean(raw[t][L]):.2f} -> {np.mean(by_plain[t][L]):.2f} -> {np.mean(scored[t][L]):.2f}" for L in lengths
+        ]
         print(f"| {track_label(t)} | " + " | ".join(cells) + " |")
 
 

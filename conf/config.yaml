@@ -98,6 +98,7 @@ horizon:                  # long outages of every test mission, scored per step 
 navigate:                 # the vehicle's position through those outages, an EKF aided by each method (navigate stage)
   outage_s: [10, 30, 60]  # outage lengths scored: the first that many seconds of each long outage (<= horizon.max_s)
   max_clock_offset_s: 3.0  # the GT read up to this much later or earlier than the DVL's clock (navigation/clocks.py)
+  adaptive: true          # an aided filter's covariance times its innovations' mean NIS / 3, at least 1 (navigation/ekf.py)
 
 split:
   test_missions: [Trajectory1, Trajectory2, Trajectory3, Trajectory4, Trajectory5, Trajectory6, Trajectory7, Trajectory8, Trajectory9]
@@ -165,7 +166,7 @@ evaluate:
                           # this many epochs (evaluation/adaptive.py; chosen by validation); null: the fold's scales alone
 
 holdout:                  # `make holdout` after `make repro`: the frozen configuration scored, once, on missions no choice has seen
-  seed: 3045              # the hold-out's simulate seed: a fresh one for every new configuration; never tuned on (a
+  seed: 3046              # the hold-out's simulate seed: a fresh one for every new configuration; never tuned on (a
                           # section of its own, not simulate.*: changing it changes no DVC stage's params)
   n_missions: 9           # simulated with simulate.* and this seed, named Holdout1..N (as many as the folds)
   dir: data/holdout       # raw/ (the simulator's layout), ingested/, dataset/

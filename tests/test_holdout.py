@@ -45,7 +45,7 @@ from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.settings import TrainConfig
 from stbeamsnet.model.training import fit, forecast, load_module
 from stbeamsnet.names import MODEL, columns, dof_columns, std_columns, true_columns
-from stbeamsnet.navigation.outages import NavigateConfig, navigation
+from stbeamsnet.navigation.outages import MIN_DOF, NavigateConfig, navigation
 from stbeamsnet.recursion import recursive_forecast
 from stbeamsnet.reporting.holdout import RULE, TITLE, markdown
 from stbeamsnet.reporting.spread import lowest_per_step
@@ -340,8 +340,9 @@ def test_the_holdout_navigates_each_configured_runs_outages_as_the_navigate_stag
                 assert v[L][key] == pytest.approx(stage["tracks"][track][L][key], rel=1e-9), (track, L, key)
             # No navigation.json beside this development side: the hold-out's covariance as the EKF gives it.
             assert v[L]["nees"] == pytest.approx(stage["tracks"][track][L]["nees_raw"], rel=1e-9)
-            # The stage calibrated each track's covariance on these same outages: its mean NEES is 2 at each step.
-            assert stage["tracks"][track][L]["nees"] == pytest.approx(2.0, rel=1e-9)
+            # The stage calibrated each track's covariance on these same outages: their mean NEES over 2 times its
+            # predictive factor, 1 to MIN_DOF / (MIN_DOF - 2), so that their mean NEES is 2 over that factor.
+            assert 2 / (MIN_DOF / (MIN_DOF - 2)) - 1e-9 <= stage["tracks"][track][L]["nees"] < 2.0
             assert v[L]["outages"] == 12 * DRAWS * len(FOLDS)  # every outage, draw and run
     assert tracks["dvl"]["10"]["final_m"] < 0.2 * tracks["ins"]["10"]["final_m"]  # the true DVL's floor
     assert result["navigation"]["folds"] is None  # no navigate stage ran beside this development side

@@ -86,7 +86,7 @@ PREFIX = "Holdout"  # the hold-out's missions are Holdout1..N, never a developme
 
 @dataclass(frozen=True)
 class HoldoutConfig:
-    seed: int = 3045  # the hold-out's simulate seed: a fresh seed for every new configuration; never tuned on
+    seed: int = 3046  # the hold-out's simulate seed: a fresh seed for every new configuration; never tuned on
     n_missions: int = 9
     dir: str = "data/holdout"  # raw/ (the simulator's TrajectoryK layout), ingested/ and dataset/ (HoldoutK)
     out_md: str = "reports/holdout.md"
@@ -369,7 +369,8 @@ def run_holdout(
         offsets, clocks = offsets_without(fold_offsets(dev.ingested_dir, bound), "", bound)
     run_folds = [name.split("/")[0] for (_, name, _), f in zip(models, fits) if f is not None]  # horizon_all's runs
     scales = fold_nees_scales(dev.navigation, run_folds)
-    navigation = navigation_scores(runs, samples, Path(cfg.dir) / "ingested", navigate.outage_s, offsets, scales)
+    ingested = Path(cfg.dir) / "ingested"
+    navigation = navigation_scores(runs, samples, ingested, navigate.outage_s, offsets, scales, navigate.adaptive)
     navigation["gt_clock"] = clocks
     navigation["nees_calibrated"] = scales is not None  # the folds' position covariance scales, when navigation.json
     navigation["folds"] = fold_navigation(dev.navigation)  # for comparison only

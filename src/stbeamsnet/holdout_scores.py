@@ -37,12 +37,13 @@ def navigation_scores(
     outage_s: tuple[int, ...],
     offsets: ClockOffsets = AS_STAMPED,
     scales: list[dict[str, list[float]]] | None = None,
+    adaptive: bool = True,
 ) -> dict:
     """Return the navigate stage's scores (navigation/outages.py) of the hold-out's long outages: every configured
     run's EKF through every outage of every mission, unaided, aided by each method with its standard deviation and
     by the true DVL, against the GT position read `offsets` later; every track pools all the runs, each with the
     filter it fitted and, with `scales` (per run: its fold's navigation.json `nees_scales`), the position
-    covariance its fold calibrated."""
+    covariance its fold calibrated; `adaptive`: navigate.adaptive, as the folds' navigate stage ran."""
     pooled: dict[str, list[dict]] = {}
     for k, (table, kf) in enumerate(runs):
         fold_scales = None if scales is None else {t: np.asarray(s) for t, s in scales[k].items()}
@@ -51,7 +52,8 @@ def navigation_scores(
             path = Path(ingested_dir) / f"{mission}.parquet"
             t_s, lla, _ = gt_track(path)
             rows = rows.reset_index(drop=True)
-            out, truth = mission_tracks(rows, samples, (t_s, lla), kf, methods, offsets, read_gt_attitude(path))
+            attitude = read_gt_attitude(path)
+            out, truth = mission_tracks(rows, samples, (t_s, lla), kf, methods, offsets, attitude, adaptive)
             add_tracks(pooled, calibrated(out, fold_scales), truth)
     return pooled_scores(pooled, outage_s)
 

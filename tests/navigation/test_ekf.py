@@ -1,5 +1,6 @@
 """The navigation EKF: perfect aiding tracks the GT position, the INS alone and an aided track are consistent
-(NEES inside its chi-square bounds), and a persistent forecast error is not taken for white noise."""
+(NEES inside its chi-square bounds), a persistent forecast error is not taken for white noise, and the adaptive
+filter widens a covariance its innovations show too narrow."""
 
 import numpy as np
 import pandas as pd
@@ -80,6 +81,30 @@ def test_a_persistent_forecast_error_is_a_state_not_white_noise():
     # Taken for white noise it is sure of what it does not know.
     p_white, P_white, _, _ = navigate(*args, white=True)
     assert np.mean(horizontal_nees(p_white - truth, P_white)[:, -1]) > 5
+
+
+@pytest.mark.parametrize("factor", [1.0, 3.0])
+def test_the_adaptive_filter_widens_what_its_innovations_show_too_narrow_and_leaves_its_estimate(factor):
+    # The forecast's error is a random walk; the filter is told its growth, `factor` times too small a step.
+    rng = np.random.default_rng(2)
+    K, L, sigma = 4000, 30, 0.05
+    kf = KalmanFilter((1e-3,) * 3, (4e-3,) * 3, (0.0,) * 3, (1.0, 1.0, 1.0), 0.1, PER)
+    rotation, v, truth = circle(K, L)
+    z = v + np.cumsum(rng.normal(0, factor * sigma, (K, L, 3)), axis=1)
+    z_var = np.broadcast_to(sigma**2 * np.arange(1, L + 1)[None, :, None], (K, L, 3))
+    ins_error = np.cumsum(rng.normal(0, np.sqrt(4e-3), (K, L, 3)), axis=1)
+    imu = still_imu(K, L)
+    imu[:, 1:, :, 6:9] = np.diff(ins_error, axis=1)[:, :, None, :] / (PER * 0.1)
+    args = (kf, v[:, 0] + ins_error[:, 0], np.full((K, 3), 4e-3), imu, rotation, np.ones((K, L)), z, z_var)
+    p, P, _, _ = navigate(*args)
+    p_adaptive, P_adaptive, _, _ = navigate(*args, adaptive=True)
+    assert np.array_equal(p, p_adaptive)  # only what it claims to know moves
+    plain, adaptive = (np.mean(horizontal_nees(x - truth, c)[:, [9, -1]], axis=0) for x, c in ((p, P), (p, P_adaptive)))
+    if factor == 1.0:  # told the truth: held at 1 or above, it is a little wider than it need be
+        assert plain == pytest.approx([2.0, 2.0], rel=0.1)
+        assert adaptive == pytest.approx([2.0, 2.0], rel=0.2) and (adaptive <= plain).all()
+    else:
+        assert (plain > 8).all() and (adaptive < 3.5).all()
 
 
 def test_gt_latitude_and_longitude_are_read_the_way_the_gt_velocity_agrees_with(tmp_path):

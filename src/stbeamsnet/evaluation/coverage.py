@@ -62,15 +62,15 @@ def dof(table: pd.DataFrame, method: str) -> np.ndarray:
 
 
 def effective_count(z2: np.ndarray, cluster: np.ndarray) -> np.ndarray:
-    """Return the effective number (3,) of independent rows of z2 (N, 3) whose mean is the variance scale: N over
-    Kish's design effect, the mean's variance with the rows correlated within each cluster (the cluster-robust
-    estimate) over its variance were they independent; at least 1, at most N."""
+    """Return the effective number (C,) of independent rows of z2 (N, C; C = 3 axes for a variance scale) whose mean
+    is the scale: N over Kish's design effect, the mean's variance with the rows correlated within each cluster (the
+    cluster-robust estimate) over its variance were they independent; at least 1, at most N."""
     n = len(z2)
     keys, index = np.unique(cluster, return_inverse=True)
     if len(keys) < 2:
-        return np.ones(3)
+        return np.ones(z2.shape[1])
     iid = z2.var(axis=0, ddof=1) / n
-    sums = np.zeros((len(keys), 3))
+    sums = np.zeros((len(keys), z2.shape[1]))
     np.add.at(sums, index, z2 - z2.mean(axis=0))
     clustered = (sums**2).sum(axis=0) / n**2 * len(keys) / (len(keys) - 1)
     design = np.where(iid > 0, clustered / np.where(iid > 0, iid, 1.0), 1.0)

@@ -16,9 +16,10 @@ the NEES of the horizontal position against its chi-square 95 % bounds.
 The NEES is of the position covariance calibrated on the fold's validation missions, as a forecast's variance
 is: each track's EKF runs through the validation missions' long outages too (the train stage's
 <run>.validation.csv), and its position covariance at step l is scaled by their mean NEES at l over 2, the mean
-of a consistent filter's (`nees_scales`). The EKF's estimate is left as it was: the scale is of what it claims
-to know, since its model of the INS and of a forecast's error, each fitted on its own, misses how the two are
-correlated through an outage. The NEES before that calibration is kept beside (`nees_raw`).
+of a consistent filter's, times the predictive factor of that mean (`nees_scales`, `predictive_factor`). The
+EKF's estimate is left as it was: the scale is of what it claims to know, since its model of the INS and of a
+forecast's error, each fitted on its own, misses how the two are correlated through an outage. The NEES before
+that calibration is kept beside (`nees_raw`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import pandas as pd
 from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import newest_imu
 from stbeamsnet.errors import ConfigError, InputError
+from stbeamsnet.evaluation.coverage import effective_count
 from stbeamsnet.evaluation.horizon import long_outages
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.frames import rotation_nb
@@ -66,6 +68,7 @@ from stbeamsnet.navigation.ekf import navigate
 GT_POSITION = ("gt_lat", "gt_lon", "gt_alt")  # [rad, rad, m], as ingested
 GT_VELOCITY = ("gt_vn", "gt_ve")  # [m/s]: what the position's own steps must agree with
 PLAN = (INS, MA, MODEL)  # the tracks of the plan view
+MIN_DOF = 3.0  # the fewest degrees of freedom a NEES scale is taken to have: F(2, 3)'s mean is 3 (`predictive_factor`)
 AS_STAMPED = ClockOffsets()  # the GT read at the DVL epochs' own times
 
 
@@ -73,6 +76,7 @@ AS_STAMPED = ClockOffsets()  # the GT read at the DVL epochs' own times
 class NavigateConfig:
     outage_s: tuple[int, ...] = (10, 30, 60)  # outage lengths scored [s at 1 Hz], each <= horizon.max_s
     max_clock_offset_s: float = 3.0  # the GT clock offsets searched, +- this (navigation/clocks.py) [s]
+    adaptive: bool = True  # an aided filter's covariance times its innovations' mean NIS over 3, at least 1 (ekf.py)
 
 
 def check_navigate(cfg: NavigateConfig, max_s: int) -> None:
@@ -163,11 +167,12 @@ def tracks(
     truth: np.ndarray,
     methods: list[str],
     attitude: np.ndarray | None = None,
+    adaptive: bool = True,
 ) -> dict:
     """Return per track (INS, DVL, every method of `methods`) its EKF's position error (K, L, 3), its position
     covariance (K, L, 3, 3), its velocity error (K, L, 3) and its speed error |v| - |v_true| (K, L) on one
     long-outage table; `attitude` (K, L, 3): the roll, pitch and yaw that rotate each step's velocity, the table's
-    GT attitude when None."""
+    GT attitude when None; `adaptive`: navigate.adaptive."""
     if not set(columns(KF) + std_columns(KF)) <= set(table.columns):
         raise InputError("a long-outage table without the Kalman filter's forecast and sigma; rerun the train stage")
     v_kf, s_kf = by_outage(table, columns(KF)), by_outage(table, std_columns(KF))
@@ -181,7 +186,9 @@ def tracks(
     out = {}
     for name, aid in aiding.items():
         z, z_var = aid if aid is not None else (None, None)
-        p, P, v, _ = navigate(kf, v_kf[:, 0], s_kf[:, 0] ** 2, imu, rotation, dt_s, z, z_var, white=name == DVL)
+        p, P, v, _ = navigate(
+            kf, v_kf[:, 0], s_kf[:, 0] ** 2, imu, rotation, dt_s, z, z_var, white=name == DVL, adaptive=adaptive
+        )
         speed_error = np.linalg.norm(v, axis=2) - np.linalg.norm(v_true, axis=2)
         out[name] = {"error": p - truth, "cov": P, "v_error": v - v_true, "speed_error": speed_error}
     return out
@@ -195,10 +202,12 @@ def mission_tracks(
     methods: list[str],
     offsets: ClockOffsets = AS_STAMPED,
     gt_attitude_track: tuple[np.ndarray, np.ndarray] | None = None,
+    adaptive: bool = True,
 ) -> tuple[dict, np.ndarray]:
     """Return `tracks` of one fold's long-outage table and the GT position (K, L, 3) they are scored against, the
     GT read `offsets` later than the DVL's clock: its position from `gt` (times, latitude, longitude, altitude),
-    its attitude from `gt_attitude_track` (times, roll, pitch, unwrapped yaw), needed for an attitude offset."""
+    its attitude from `gt_attitude_track` (times, roll, pitch, unwrapped yaw), needed for an attitude offset;
+    `adaptive`: navigate.adaptive."""
     L = int(table["step"].max())
     imu = outage_imu(samples, str(table["mission"].iloc[0]), L, kf.per, table)
     t = table["t_s"].to_numpy(np.float64)
@@ -210,7 +219,7 @@ def mission_tracks(
         attitude = interpolated(t + offsets.attitude_s, *gt_attitude_track).reshape(-1, L, 3)
     elif offsets.attitude_s != 0:
         raise ValueError("an attitude offset needs the GT attitude track")
-    return tracks(table, imu, kf, truth, methods, attitude), truth
+    return tracks(table, imu, kf, truth, methods, attitude, adaptive), truth
 
 
 def read_gt_attitude(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -305,18 +314,22 @@ def table_nees(
     ingested_dir: Path,
     methods: list[str],
     offsets: ClockOffsets,
-) -> dict[str, list[np.ndarray]]:
+    adaptive: bool,
+) -> tuple[dict[str, list[np.ndarray]], list[np.ndarray]]:
     """Return per track (INS, DVL, every method of `methods`) the horizontal NEES (K, L) of its EKF through each
-    mission's long outages in a long-outage table, a mission after another."""
+    mission's long outages in a long-outage table, a mission after another, and each such part's outage (K,), named
+    "mission:outage" (its noise draws share it); `adaptive`: navigate.adaptive."""
     nees: dict[str, list[np.ndarray]] = {}
+    outages = []
     for mission, rows in table.groupby("mission", sort=False):
         ingested = Path(ingested_dir) / f"{mission}.parquet"
         *gt, _ = gt_track(ingested)
         rows = rows.reset_index(drop=True)
-        out, _ = mission_tracks(rows, samples, gt, kf, methods, offsets, read_gt_attitude(ingested))
+        out, _ = mission_tracks(rows, samples, gt, kf, methods, offsets, read_gt_attitude(ingested), adaptive)
         for track, t in out.items():
             nees.setdefault(track, []).append(horizontal_nees(t["error"], t["cov"]))
-    return nees
+        outages.append(np.char.add(f"{mission}:", by_outage(rows, ["outage"])[:, 0, 0].astype(int).astype(str)))
+    return nees, outages
 
 
 def nees_scales(
@@ -327,22 +340,42 @@ def nees_scales(
     fold: str,
     runs: list[tuple[str, str]],
     offsets: ClockOffsets,
+    adaptive: bool,
 ) -> dict[str, np.ndarray]:
-    """Return per track the scale (L,) of its position covariance at each step: the mean horizontal NEES over 2 of
-    its EKF through the fold's validation missions' long outages, pooled over the fold's runs."""
+    """Return per track the scale (L,) of its position covariance at each step: `mean_scale` of the horizontal NEES
+    of its EKF through the fold's validation missions' long outages, pooled over the fold's runs (a run's outage is
+    the same outage as another run's)."""
     nees: dict[str, list[np.ndarray]] = {}
+    outages: dict[str, list[np.ndarray]] = {}
     for i, (network, name) in enumerate(runs):
         table, kf = run_table(horizon_dir, validation_dir, fold, name, ".validation")
         seeded, methods = run_methods(table, network, i == 0)
-        for track, parts in table_nees(table, kf, samples, ingested_dir, methods, offsets).items():
+        parts, names = table_nees(table, kf, samples, ingested_dir, methods, offsets, adaptive)
+        for track, values in parts.items():
             if i == 0 or track in seeded:
-                nees.setdefault(track, []).extend(parts)
-    return {t: mean_scale(parts) for t, parts in nees.items()}
+                nees.setdefault(track, []).extend(values)
+                outages.setdefault(track, []).extend(names)
+    return {t: mean_scale(parts, outages[t]) for t, parts in nees.items()}
 
 
-def mean_scale(nees: list[np.ndarray]) -> np.ndarray:
-    """Return the scale (L,) that makes the mean of the NEES (K, L) arrays 2 at each step (a consistent filter's)."""
-    return np.maximum(np.concatenate(nees).mean(axis=0) / 2, np.finfo(float).tiny)
+def mean_scale(nees: list[np.ndarray], outages: list[np.ndarray]) -> np.ndarray:
+    """Return the position covariance's scale (L,) at each step from NEES (K, L) arrays and each row's outage (K,):
+    their mean over 2 (a consistent filter's mean), times its `predictive_factor`."""
+    nees_all, outage = np.concatenate(nees), np.concatenate(outages)
+    mean = nees_all.mean(axis=0)
+    return np.maximum(mean / 2 * predictive_factor(nees_all, outage), np.finfo(float).tiny)
+
+
+def predictive_factor(nees: np.ndarray, outage: np.ndarray) -> np.ndarray:
+    """Return nu / (nu - 2) (L,): the mean NEES over 2 on a new outage of a covariance scaled by a mean over 2 of
+    nu degrees of freedom (the NEES of the new outage over that mean is 2 F(2, nu)), as a forecast's t stands for
+    its variance scale's own uncertainty (evaluation/coverage.py). nu = 2 mean^2 / var(mean), Satterthwaite's, the
+    mean's variance clustered by outage (its noise draws and runs repeat its dynamics); at least MIN_DOF."""
+    n_eff = effective_count(nees, outage)
+    spread = nees.var(axis=0, ddof=1) if len(nees) > 1 else np.zeros(nees.shape[1])
+    mean = nees.mean(axis=0)
+    nu = np.where(spread > 0, 2 * mean**2 * n_eff / np.where(spread > 0, spread, 1.0), np.inf)
+    return 1.0 / (1.0 - 2.0 / np.maximum(nu, MIN_DOF))  # nu / (nu - 2), 1 for an infinite nu
 
 
 def calibrated(out: dict, scales: dict[str, np.ndarray] | None) -> dict:
@@ -375,7 +408,7 @@ def navigation(
     surfaces = fold_offsets(ingested_dir, cfg.max_clock_offset_s)
     for fold in folds:
         offsets, clocks[fold] = offsets_without(surfaces, fold, cfg.max_clock_offset_s)
-        fold_scales = nees_scales(horizon_dir, validation_dir, ingested_dir, samples, fold, runs, offsets)
+        fold_scales = nees_scales(horizon_dir, validation_dir, ingested_dir, samples, fold, runs, offsets, cfg.adaptive)
         scales[fold] = {t: s.tolist() for t, s in fold_scales.items()}
         for i, (network, name) in enumerate(runs):
             table, kf = run_table(horizon_dir, validation_dir, fold, name)
@@ -384,7 +417,8 @@ def navigation(
             *gt, turned = gt_track(ingested)
             if turned and i == 0:
                 swapped.append(fold)
-            out, truth = mission_tracks(table, samples, gt, kf, methods, offsets, read_gt_attitude(ingested))
+            attitude = read_gt_attitude(ingested)
+            out, truth = mission_tracks(table, samples, gt, kf, methods, offsets, attitude, cfg.adaptive)
             out = calibrated(out, fold_scales)
             if i > 0:
                 out = {m: out[m] for m in seeded}

@@ -1,0 +1,41 @@
+"""The position covariance's scale from the validation missions' NEES: its mean over 2, times the predictive factor
+that a mean of few outages' NEES calls for on a new outage."""
+
+import numpy as np
+import pytest
+
+from stbeamsnet.navigation.outages import MIN_DOF, mean_scale, predictive_factor
+
+
+def test_the_factor_is_satterthwaites_by_hand_and_noise_draws_that_repeat_their_outage_add_nothing():
+    # Two outages of NEES 1 and 3: mean 2, variance 2, two effective rows, nu = 2 * 4 * 2 / 2 = 8, 8 / 6.
+    alone = predictive_factor(np.array([[1.0], [3.0]]), np.array(["a", "b"]))
+    assert alone == pytest.approx([8 / 6])
+    # Each repeated by a second draw: four rows, still two outages' worth of information.
+    repeated = predictive_factor(np.array([[1.0], [1.0], [3.0], [3.0]]), np.array(["a", "a", "b", "b"]))
+    assert repeated == pytest.approx([8 / 6])
+    # Told apart as four outages, the same rows would claim nu = 2 * 4 * 4 / (4 / 3) = 24.
+    assert predictive_factor(np.array([[1.0], [1.0], [3.0], [3.0]]), np.array(["a", "b", "c", "d"])) == pytest.approx(
+        [24 / 22]
+    )
+
+
+def test_a_nees_that_does_not_vary_needs_no_factor_and_a_wild_one_is_held_at_the_fewest_degrees_of_freedom():
+    assert predictive_factor(np.full((6, 2), 2.0), np.arange(6).astype(str)) == pytest.approx([1.0, 1.0])
+    wild = predictive_factor(np.array([[0.0], [0.0], [0.0], [100.0]]), np.arange(4).astype(str))
+    assert wild == pytest.approx([MIN_DOF / (MIN_DOF - 2)])
+
+
+def test_the_scale_makes_a_new_outages_mean_nees_about_2_where_the_plain_mean_leaves_it_too_high():
+    # A filter whose NEES on each outage is its own error level (a chi-square, shared by the outage's noise draws)
+    # times a chi-square of 2: the scale from 6 validation outages, scored on 6 new ones, many times over.
+    rng = np.random.default_rng(0)
+    K, draws, L = 6, 5, 3
+    names = np.repeat(np.arange(K), draws).astype(str)
+    plain, scaled = [], []
+    for _ in range(2000):
+        val, test = ((rng.chisquare(2, (K, 1, L)) / 2 * rng.chisquare(2, (K, draws, L))).reshape(-1, L) for _ in "vt")
+        plain.append(test.mean(axis=0) / (val.mean(axis=0) / 2))
+        scaled.append(test.mean(axis=0) / mean_scale([val], [names]))
+    assert np.mean(plain) > 2.4  # 2 E[F(2, nu)] of the plain mean's few degrees of freedom
+    assert np.mean(scaled) == pytest.approx(2.0, abs=0.25)
