@@ -110,6 +110,8 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
         assert set(scales) == set(tracks)
         assert all(len(s) == params["horizon"]["max_s"] and min(s) > 0 for s in scales.values())
     assert all("nees_raw" in v[longest] for v in nav["tracks"].values())
+    # The adaptive filter as configured (the report says so below).
+    assert nav["adaptive"] is params["navigate"]["adaptive"] is True
     # Each track's speed RMSE at every step, as the forecasters': the true DVL's far below the INS's at the end.
     assert all(len(v["speed_rmse_mps"]) == params["horizon"]["max_s"] for v in nav["tracks"].values())
     assert nav["tracks"]["dvl"]["speed_rmse_mps"][-1] < 0.5 * nav["tracks"]["ins"]["speed_rmse_mps"][-1]
@@ -117,6 +119,7 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     report = (project / "reports/report.md").read_text()
     assert "## Noise floor" in report and "## Longer outages" in report and "## What the error costs" in report
     assert "## How sure each forecast is" in report and "figures/reliability.png" in report
+    assert "navigate.adaptive" in report and "predictive factor" in report
     # Every run's sigmas at its missions' own level: its validation scores keep c and nu0, and the report says so.
     nu0 = params["evaluate"]["prior_epochs"]
     scores = json.loads((project / "reports/fold_metrics" / folds[0] / f"seed{seeds[0]}.validation.json").read_text())

@@ -431,6 +431,7 @@ def navigation(
         "gt_position_swapped": swapped,  # missions whose GT latitude and longitude were labelled the other way
         "gt_clocks": clocks,  # per fold: how much later the GT attitude and position were read [s], and why
         "nees_scales": scales,  # per fold and track: the position covariance's scale at each step
+        "adaptive": cfg.adaptive,  # the aided filters' covariance scaled by their innovations (navigate.adaptive)
     }
 
 

@@ -175,8 +175,15 @@ def navigation_section(nav: dict | None, figures: dict[str, Path], horizon: dict
             '95 % bounds (2 degrees of freedom per outage). "vs INS" and "vs MA" are the reductions of the '
             "final error against the INS alone and the MA-aided EKF. The NEES is of the position covariance "
             "calibrated on the fold's validation missions: each track's EKF runs through their long outages too, "
-            "and its covariance at each step is scaled by their mean NEES there over 2 (the estimate is left as it "
-            "was); the NEES before that calibration stands beside it."
+            "and its covariance at each step is scaled by their mean NEES there over 2, times the predictive "
+            "factor nu / (nu - 2) of a mean of so few outages (the estimate is left as it was); the NEES before that "
+            "calibration stands beside it."
+            + (
+                " Each aided filter's covariance is first scaled through the outage by its innovations' mean NIS "
+                "over 3, at least 1 (navigate.adaptive)."
+                if nav.get("adaptive")
+                else ""
+            )
         )
     )
     if nav.get("gt_clocks"):
