@@ -31,9 +31,9 @@ from stbeamsnet.evaluation.coverage import calibrate, variance_scales
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.io import read_json
 from stbeamsnet.names import MODEL, run_name, track_label
+from stbeamsnet.navigation.consistency import mean_scale
 from stbeamsnet.navigation.outages import (
     fold_offsets,
-    mean_scale,
     offsets_without,
     run_methods,
     table_nees,

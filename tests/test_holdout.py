@@ -45,7 +45,8 @@ from stbeamsnet.model.network import ModelConfig
 from stbeamsnet.model.settings import TrainConfig
 from stbeamsnet.model.training import fit, forecast, load_module
 from stbeamsnet.names import MODEL, columns, dof_columns, std_columns, true_columns
-from stbeamsnet.navigation.outages import MIN_DOF, NavigateConfig, navigation
+from stbeamsnet.navigation.consistency import MIN_DOF
+from stbeamsnet.navigation.outages import NavigateConfig, navigation
 from stbeamsnet.recursion import recursive_forecast
 from stbeamsnet.reporting.holdout import RULE, TITLE, markdown
 from stbeamsnet.reporting.spread import lowest_per_step

@@ -18,10 +18,10 @@ from stbeamsnet.evaluation.missions import across_missions
 from stbeamsnet.io import read_json
 from stbeamsnet.names import COMBINED, KF, MA, MA_TURN, MODEL, PAPER, TURNED
 from stbeamsnet.navigation.clocks import ClockOffsets
+from stbeamsnet.navigation.consistency import calibrated
 from stbeamsnet.navigation.outages import (
     AS_STAMPED,
     add_tracks,
-    calibrated,
     gt_track,
     mission_tracks,
     pooled_scores,

@@ -90,7 +90,9 @@ def test_table1_parameter_count():
 
 def _step(seed: int):
     torch.manual_seed(seed)
-    model = STBeamsNet(TINY)
+    # Two PMA seeds: with one, the SAB's softmax over it is 1 whatever its queries and keys, which then get no
+    # gradient at all (only the kernels' rounding, on some CPUs).
+    model = STBeamsNet(dataclasses.replace(TINY, k=2))
     opt = torch.optim.Adam(model.parameters(), lr=1e-2)
     g = torch.Generator().manual_seed(seed)
     imu, dvl, y = torch.randn(8, 100, 6, generator=g), torch.randn(8, 3, 3, generator=g), torch.randn(8, 3, generator=g)

@@ -9,8 +9,9 @@ import pytest
 from stbeamsnet.errors import InputError
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.frames import rotation_nb
+from stbeamsnet.navigation.consistency import horizontal_nees, nees_bounds
 from stbeamsnet.navigation.ekf import navigate
-from stbeamsnet.navigation.outages import gt_track, horizontal_nees, nees_bounds
+from stbeamsnet.navigation.outages import gt_track
 
 PER = 10
 

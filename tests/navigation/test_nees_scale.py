@@ -4,7 +4,7 @@ that a mean of few outages' NEES calls for on a new outage."""
 import numpy as np
 import pytest
 
-from stbeamsnet.navigation.outages import MIN_DOF, mean_scale, predictive_factor
+from stbeamsnet.navigation.consistency import MIN_DOF, mean_scale, predictive_factor
 
 
 def test_the_factor_is_satterthwaites_by_hand_and_noise_draws_that_repeat_their_outage_add_nothing():

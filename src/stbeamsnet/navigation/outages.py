@@ -16,7 +16,7 @@ the NEES of the horizontal position against its chi-square 95 % bounds.
 The NEES is of the position covariance calibrated on the fold's validation missions, as a forecast's variance
 is: each track's EKF runs through the validation missions' long outages too (the train stage's
 <run>.validation.csv), and its position covariance at step l is scaled by their mean NEES at l over 2, the mean
-of a consistent filter's, times the predictive factor of that mean (`nees_scales`, `predictive_factor`). The
+of a consistent filter's, times the predictive factor of that mean (`nees_scales`; consistency.py). The
 EKF's estimate is left as it was: the scale is of what it claims to know, since its model of the INS and of a
 forecast's error, each fitted on its own, misses how the two are correlated through an outage. The NEES before
 that calibration is kept beside (`nees_raw`).
@@ -33,7 +33,6 @@ import pandas as pd
 from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import newest_imu
 from stbeamsnet.errors import ConfigError, InputError
-from stbeamsnet.evaluation.coverage import effective_count
 from stbeamsnet.evaluation.horizon import long_outages
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.frames import rotation_nb
@@ -63,12 +62,12 @@ from stbeamsnet.navigation.clocks import (
     misfit_surface,
     rms_misfit,
 )
+from stbeamsnet.navigation.consistency import calibrated, horizontal_nees, mean_scale, nees_bounds
 from stbeamsnet.navigation.ekf import navigate
 
 GT_POSITION = ("gt_lat", "gt_lon", "gt_alt")  # [rad, rad, m], as ingested
 GT_VELOCITY = ("gt_vn", "gt_ve")  # [m/s]: what the position's own steps must agree with
 PLAN = (INS, MA, MODEL)  # the tracks of the plan view
-MIN_DOF = 3.0  # the fewest degrees of freedom a NEES scale is taken to have: F(2, 3)'s mean is 3 (`predictive_factor`)
 AS_STAMPED = ClockOffsets()  # the GT read at the DVL epochs' own times
 
 
@@ -242,19 +241,6 @@ def offsets_without(surfaces: dict, test_mission: str, max_s: float) -> tuple[Cl
     return offsets, {"attitude_s": offsets.attitude_s, "position_s": offsets.position_s, "dvl_misfit_mps": misfit}
 
 
-def nees_bounds(k: int, dof: int = 2) -> list[float]:
-    """Return the two-sided 95 % bounds of the mean NEES over k outages of a consistent filter (chi-square)."""
-    from scipy import stats
-
-    return [float(stats.chi2.ppf(p, dof * k) / k) for p in (0.025, 0.975)]
-
-
-def horizontal_nees(error: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Return e_h^T P_hh^-1 e_h (K, L) of horizontal position errors (K, L, 3) and covariances (K, L, 3, 3)."""
-    e = error[..., :2]
-    return np.einsum("kli,kli->kl", e, np.linalg.solve(cov[..., :2, :2], e[..., None])[..., 0])
-
-
 def track_scores(t: dict[str, np.ndarray], lengths: tuple[int, ...]) -> dict:
     """Return one track's position, velocity and NEES scores per outage length over its pooled outages, and its
     RMS horizontal position error and speed RMSE at every step."""
@@ -356,39 +342,6 @@ def nees_scales(
                 nees.setdefault(track, []).extend(values)
                 outages.setdefault(track, []).extend(names)
     return {t: mean_scale(parts, outages[t]) for t, parts in nees.items()}
-
-
-def mean_scale(nees: list[np.ndarray], outages: list[np.ndarray]) -> np.ndarray:
-    """Return the position covariance's scale (L,) at each step from NEES (K, L) arrays and each row's outage (K,):
-    their mean over 2 (a consistent filter's mean), times its `predictive_factor`."""
-    nees_all, outage = np.concatenate(nees), np.concatenate(outages)
-    mean = nees_all.mean(axis=0)
-    return np.maximum(mean / 2 * predictive_factor(nees_all, outage), np.finfo(float).tiny)
-
-
-def predictive_factor(nees: np.ndarray, outage: np.ndarray) -> np.ndarray:
-    """Return nu / (nu - 2) (L,): the mean NEES over 2 on a new outage of a covariance scaled by a mean over 2 of
-    nu degrees of freedom (the NEES of the new outage over that mean is 2 F(2, nu)), as a forecast's t stands for
-    its variance scale's own uncertainty (evaluation/coverage.py). nu = 2 mean^2 / var(mean), Satterthwaite's, the
-    mean's variance clustered by outage (its noise draws and runs repeat its dynamics); at least MIN_DOF."""
-    n_eff = effective_count(nees, outage)
-    spread = nees.var(axis=0, ddof=1) if len(nees) > 1 else np.zeros(nees.shape[1])
-    mean = nees.mean(axis=0)
-    nu = np.where(spread > 0, 2 * mean**2 * n_eff / np.where(spread > 0, spread, 1.0), np.inf)
-    return 1.0 / (1.0 - 2.0 / np.maximum(nu, MIN_DOF))  # nu / (nu - 2), 1 for an infinite nu
-
-
-def calibrated(out: dict, scales: dict[str, np.ndarray] | None) -> dict:
-    """Return `tracks`' output with each track's position covariance scaled per step (`nees_scales`) and its NEES
-    before that as `nees_raw`; as it was without scales."""
-    if scales is None:
-        return out
-    result = {}
-    for track, t in out.items():
-        raw = horizontal_nees(t["error"], t["cov"])
-        scale = scales[track][None, : t["cov"].shape[1], None, None]
-        result[track] = {**t, "cov": t["cov"] * scale, "nees_raw": raw}
-    return result
 
 
 def navigation(
