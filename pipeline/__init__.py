@@ -18,6 +18,10 @@ class _NoAdverts(logging.Filter):
 # Lightning logs through whichever of the two rank-zero loggers it set last.
 for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
     logging.getLogger(name).addFilter(_NoAdverts())
+# The `lightning` package prints its records with a handler of its own and also passes them up to the root
+# logger, where Hydra's handler prints them again: every Trainer's lines came twice. Lightning's handler
+# alone prints them (its import leaves this flag as it finds it).
+logging.getLogger("lightning").propagate = False
 
 
 # A stage that got SIGINT must never exit 0, or DVC would record its half-done outputs as done.

@@ -67,7 +67,8 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
     paper_seeds = params["paper_setup"]["seeds"]
     for stage in ["simulate", "ingest", "dataset", "split", "train", "evaluate", "navigate", "tune", "report"]:
         assert f"Running stage '{stage}'" in log
-    assert "GPU available" in log and "litlogger" not in log  # Lightning's own lines, less its advert
+    # Lightning's own lines, less its advert, and each once: by its handler, not again by Hydra's root handler.
+    assert log.count("GPU available") == log.count("INFO: GPU available") > 0 and "litlogger" not in log
     metrics = json.loads((project / "reports/metrics.json").read_text())
     assert sorted(metrics["folds"]) == sorted(folds)
     methods = {"st_beamsnet", "st_beamsnet_ens", "st_beamsnet_ma", "st_beamsnet_turn", "st_beamsnet_paper", *BASELINES}
