@@ -143,7 +143,9 @@ def curves_figure(
     A method keeps its colour in every panel. The y axis is logarithmic: errors that grow with the
     horizon span decades between methods, and the small ones matter as much.
     """
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 + 4.6 * len(panels), 3.6), squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(5.0 + 4.6 * len(panels), 3.6), squeeze=False, layout="constrained"
+    )
     colours = {m: f"C{i}" for i, m in enumerate(dict.fromkeys(m for _, curves in panels for m in curves))}
     for ax, (ylabel, curves) in zip(axes[0], panels):
         for m, values in curves.items():
@@ -154,9 +156,13 @@ def curves_figure(
         ax.set_xlim(left=0)
         ax.set_yscale("log")
         ax.grid(alpha=0.3, which="both")
-    axes[0][0].legend(fontsize=8, loc="upper left")
+    # One legend beside the panels: inside the first, it hid the first seconds, where the methods part.
+    handles = {}
+    for ax in axes[0]:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(label, handle)
+    fig.legend(handles.values(), handles.keys(), loc="outside right upper", fontsize=8)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     return save(fig, path)
 
 

@@ -119,6 +119,24 @@ def test_horizon_table_and_figure_agree_with_horizon_json(report):
     assert csv["horizon_s"].tolist() == list(range(1, STEPS + 1))
 
 
+def test_the_curves_legend_lies_beside_the_panels_and_names_every_method_once(monkeypatch, tmp_path):
+    import stbeamsnet.plots as plots
+
+    drawn = []
+    monkeypatch.setattr(plots, "save", lambda fig, path: drawn.append(fig) or path)  # the figure, not its PNG
+    x = np.arange(1, 61)
+    first = {f"m{i}": (0.05 + 0.01 * i) * np.sqrt(x) for i in range(11)}  # as many methods as the report has
+    second = {"m0": first["m0"], "only_here": 2 * first["m0"]}
+    labels = {m: m.upper() for m in [*first, *second]}
+    plots.curves_figure(x, [("a", first), ("b", second)], labels, "s", "title", tmp_path / "f.png", reference="m3")
+    (fig,) = drawn
+    fig.canvas.draw()
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == [*(m.upper() for m in first), "ONLY_HERE"]
+    box = legend.get_window_extent()
+    assert not any(box.overlaps(ax.get_window_extent()) for ax in fig.axes)  # no curve is hidden behind it
+
+
 def test_cost_table_gives_distance_and_position_errors_at_outage_lengths(report):
     _, paths, _, horizon, md = report
     (rows,) = md_tables(md)["What the error costs: distance through an outage"]
