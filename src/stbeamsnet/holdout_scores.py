@@ -24,6 +24,7 @@ from stbeamsnet.navigation.outages import (
     add_tracks,
     gt_track,
     mission_tracks,
+    outage_names,
     pooled_scores,
     read_gt_attitude,
     run_methods,
@@ -54,7 +55,7 @@ def navigation_scores(
             rows = rows.reset_index(drop=True)
             attitude = read_gt_attitude(path)
             out, truth = mission_tracks(rows, samples, (t_s, lla), kf, methods, offsets, attitude, adaptive)
-            add_tracks(pooled, calibrated(out, fold_scales), truth)
+            add_tracks(pooled, calibrated(out, fold_scales), truth, outage_names(rows))
     return pooled_scores(pooled, outage_s)
 
 

@@ -15,8 +15,9 @@ from stbeamsnet.evaluation.coverage import effective_count
 MIN_DOF = 3.0  # the fewest degrees of freedom a NEES scale is taken to have: F(2, 3)'s mean is 3 (`predictive_factor`)
 
 
-def nees_bounds(k: int, dof: int = 2) -> list[float]:
-    """Return the two-sided 95 % bounds of the mean NEES over k outages of a consistent filter (chi-square)."""
+def nees_bounds(k: float, dof: int = 2) -> list[float]:
+    """Return the two-sided 95 % bounds of the mean NEES over k independent outages of a consistent filter
+    (chi-square; k may be an effective count)."""
     from scipy import stats
 
     return [float(stats.chi2.ppf(p, dof * k) / k) for p in (0.025, 0.975)]

@@ -11,7 +11,9 @@ position, converted to a local NED frame at the last DVL epoch before each outag
 
 Scored for each outage length of navigate.outage_s, as the first that many seconds of every long outage: the
 final and RMS horizontal position error [m], the final one in % of the distance travelled, the velocity RMSE and
-the NEES of the horizontal position against its chi-square 95 % bounds.
+the NEES of the horizontal position against its chi-square 95 % bounds. Those bounds count the outages, not the
+rows: an outage's noise draws and seeds repeat its dynamics, so the rows are Kish's effective number of
+independent outages (`track_scores`), as a variance scale's degrees of freedom are.
 
 The NEES is of the position covariance calibrated on the fold's validation missions, as a forecast's variance
 is: each track's EKF runs through the validation missions' long outages too (the train stage's
@@ -33,6 +35,7 @@ import pandas as pd
 from stbeamsnet.data.samples import select
 from stbeamsnet.data.split import newest_imu
 from stbeamsnet.errors import ConfigError, InputError
+from stbeamsnet.evaluation.coverage import effective_count
 from stbeamsnet.evaluation.horizon import long_outages
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.frames import rotation_nb
@@ -243,10 +246,13 @@ def offsets_without(surfaces: dict, test_mission: str, max_s: float) -> tuple[Cl
 
 def track_scores(t: dict[str, np.ndarray], lengths: tuple[int, ...]) -> dict:
     """Return one track's position, velocity and NEES scores per outage length over its pooled outages, and its
-    RMS horizontal position error and speed RMSE at every step."""
+    RMS horizontal position error and speed RMSE at every step. The NEES bounds are those of the mean over the
+    rows' effective number of independent outages (`t["outage"]`, each row's): a row's noise draws and seeds
+    share its outage's dynamics, so they are no independent runs of the filter."""
     horizontal = np.linalg.norm(t["error"][..., :2], axis=2)  # (K, L)
     nees = horizontal_nees(t["error"], t["cov"])
     v2 = np.sum(t["v_error"] ** 2, axis=2)
+    independent = {L: float(effective_count(nees[:, [L - 1]], t["outage"])[0]) for L in lengths}
     out = {
         str(L): {
             "final_m": float(np.sqrt(np.mean(horizontal[:, L - 1] ** 2))),
@@ -255,8 +261,9 @@ def track_scores(t: dict[str, np.ndarray], lengths: tuple[int, ...]) -> dict:
             "velocity_rmse_mps": float(np.sqrt(np.mean(v2[:, :L]))),
             "nees": float(np.mean(nees[:, L - 1])),
             **({"nees_raw": float(np.mean(t["nees_raw"][:, L - 1]))} if "nees_raw" in t else {}),
-            "nees_bounds": nees_bounds(len(horizontal)),
+            "nees_bounds": nees_bounds(independent[L]),
             "outages": len(horizontal),
+            "independent_outages": independent[L],
         }
         for L in lengths
     }
@@ -314,8 +321,15 @@ def table_nees(
         out, _ = mission_tracks(rows, samples, gt, kf, methods, offsets, read_gt_attitude(ingested), adaptive)
         for track, t in out.items():
             nees.setdefault(track, []).append(horizontal_nees(t["error"], t["cov"]))
-        outages.append(np.char.add(f"{mission}:", by_outage(rows, ["outage"])[:, 0, 0].astype(int).astype(str)))
+        outages.append(outage_names(rows))
     return nees, outages
+
+
+def outage_names(table: pd.DataFrame) -> np.ndarray:
+    """Return the outage (K,) of every outage x draw of a long-outage table (`by_outage`'s rows), named
+    "mission:outage": its noise draws, and any other run's rows of it, share the name."""
+    first = table.iloc[:: int(table["step"].max())]  # each outage x draw's first step
+    return (first["mission"].astype(str) + ":" + first["outage"].astype(int).astype(str)).to_numpy()
 
 
 def nees_scales(
@@ -377,7 +391,7 @@ def navigation(
                 out = {m: out[m] for m in seeded}
             elif plan is None:
                 plan = plan_view(out, truth, fold)
-            add_tracks(pooled, out, truth)
+            add_tracks(pooled, out, truth, outage_names(table))
     return {
         **pooled_scores(pooled, cfg.outage_s),
         "plan": plan,
@@ -388,10 +402,11 @@ def navigation(
     }
 
 
-def add_tracks(pooled: dict[str, list[dict]], out: dict, truth: np.ndarray) -> None:
-    """Append one table's tracks (`tracks`) and the distance travelled along their outages to `pooled`."""
+def add_tracks(pooled: dict[str, list[dict]], out: dict, truth: np.ndarray, outage: np.ndarray) -> None:
+    """Append one table's tracks (`tracks`), the distance travelled along their outages and each row's outage
+    (`outage_names`) to `pooled`."""
     for track, values in out.items():
-        pooled.setdefault(track, []).append({**values, "distance": travelled(truth)})
+        pooled.setdefault(track, []).append({**values, "distance": travelled(truth), "outage": outage})
 
 
 def pooled_scores(pooled: dict[str, list[dict]], outage_s: tuple[int, ...]) -> dict:

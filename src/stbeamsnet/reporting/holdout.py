@@ -136,7 +136,6 @@ def navigation_markdown(navigation: dict) -> list[str]:
     last = lengths[-1]
     tracks = navigation["tracks"]
     first = next(iter(tracks.values()))[last]
-    low, high = first["nees_bounds"]
     lines = [
         "",
         "## Navigating through the outages",
@@ -146,8 +145,8 @@ def navigation_markdown(navigation: dict) -> list[str]:
         "configured runs), each run with the Kalman filter it fitted, aided by each method's velocity and calibrated "
         "standard deviation. The "
         "folds' figures are the navigate stage's (navigation.json). Final horizontal position error [m] (RMS over "
-        f"the outages); the hold-out's in % of the distance travelled and its mean NEES after {last} s (95 % "
-        f"bounds {low:.2f} .. {high:.2f}), "
+        f"the outages); the hold-out's in % of the distance travelled and its mean NEES after {last} s with its 95 % "
+        "bounds (of the effective number of independent outages: an outage's draws and runs repeat its dynamics), "
         + (
             "its position covariance scaled per step as each run's fold calibrated it on its validation missions."
             if navigation.get("nees_calibrated")
@@ -161,6 +160,8 @@ def navigation_markdown(navigation: dict) -> list[str]:
     for t, v in tracks.items():
         f = folds.get(t)
         cells = [f"{f[L]['final_m']:.2f}" if f and L in f else "n/a" for L in lengths]
-        cells += [f"{v[L]['final_m']:.2f}" for L in lengths] + [f"{v[last]['final_pct']:.1f}", f"{v[last]['nees']:.1f}"]
+        low, high = v[last]["nees_bounds"]
+        nees = f"{v[last]['nees']:.1f} ({low:.2f} .. {high:.2f})"
+        cells += [f"{v[L]['final_m']:.2f}" for L in lengths] + [f"{v[last]['final_pct']:.1f}", nees]
         lines.append(f"| {track_label(t)} | " + " | ".join(cells) + " |")
     return lines

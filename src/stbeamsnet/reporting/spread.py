@@ -172,8 +172,10 @@ def navigation_section(nav: dict | None, figures: dict[str, Path], horizon: dict
             "over every outage, noise draw and (for a network) seed: the RMS horizontal error at the end of the "
             "outage, also in % of the distance travelled (the mean of each outage's ratio), the RMS over the "
             "outage, the velocity RMSE (3-D) and the mean NEES of the horizontal position with its chi-square "
-            '95 % bounds (2 degrees of freedom per outage). "vs INS" and "vs MA" are the reductions of the '
-            "final error against the INS alone and the MA-aided EKF. The NEES is of the position covariance "
+            "95 % bounds: 2 degrees of freedom per independent outage, the rows counted as their effective number of "
+            "outages (Kish's, as a variance scale's degrees of freedom are), since an outage's noise draws and seeds "
+            'repeat its dynamics and are no independent runs of the filter. "vs INS" and "vs MA" are the reductions '
+            "of the final error against the INS alone and the MA-aided EKF. The NEES is of the position covariance "
             "calibrated on the fold's validation missions: each track's EKF runs through their long outages too, "
             "and its covariance at each step is scaled by their mean NEES there over 2, times the predictive "
             "factor nu / (nu - 2) of a mean of so few outages (the estimate is left as it was); the NEES before that "
