@@ -55,11 +55,13 @@ def main(cfg) -> None:
             f"from the DVL's clock (DVL misfit to the GT velocity {misfit['as_read']:.3f} m/s, "
             f"{misfit['as_stamped']:.3f} as stamped)"
         )
+    last = str(nav.outage_s[-1])
     for track, s in out["tracks"].items():
+        low, high = s[last]["nees_bounds"]
         print(
             f"navigate: {track_label(track) + ':':32s}"
             + ", ".join(f"{L} s {s[str(L)]['final_m']:.2f} m ({s[str(L)]['final_pct']:.1f} %)" for L in nav.outage_s)
-            + f", NEES at {nav.outage_s[-1]} s {s[str(nav.outage_s[-1])]['nees']:.2f}"
+            + f", NEES at {last} s {s[last]['nees']:.2f} ({low:.2f} .. {high:.2f})"
         )
 
 

@@ -466,6 +466,11 @@ def test_the_report_separates_the_folds_from_the_missions_no_choice_has_seen(sco
     assert f"| MA | n/a | n/a | {ma[0]:.3f} | {ma[-1]:.3f} |" in text  # at 1 and 10 s; no folds' horizon.json given
     won = sum(st for _, st in lowest_per_step(result["horizon"], result["navigation"]))
     assert f"an ST-BeamsNet one has the lowest speed RMSE at {won} of the {MAX_S} steps" in text
+    last = str(result["navigation"]["outage_s"][-1])
+    for scores in result["navigation"]["tracks"].values():  # each track's NEES beside its own bounds
+        low, high = scores[last]["nees_bounds"]
+        assert f"| {scores[last]['nees']:.1f} ({low:.2f} .. {high:.2f}) |" in text
+        assert scores[last]["independent_outages"] <= scores[last]["outages"]
 
 
 def test_make_holdout_runs_the_entry_point():

@@ -17,6 +17,7 @@ import yaml
 
 from stbeamsnet.evaluation.baselines import BASELINES
 from stbeamsnet.model.settings import TrainConfig
+from stbeamsnet.navigation.consistency import nees_bounds
 
 pytestmark = pytest.mark.slow  # each test runs `dvc repro` in a fresh project
 
@@ -111,6 +112,9 @@ def test_repro_runs_every_stage_and_writes_the_contracts(tiny):
         assert set(scales) == set(tracks)
         assert all(len(s) == params["horizon"]["max_s"] and min(s) > 0 for s in scales.values())
     assert all("nees_raw" in v[longest] for v in nav["tracks"].values())
+    for v in nav["tracks"].values():  # bounds of the rows' effective number of independent outages
+        assert 1 <= v[longest]["independent_outages"] <= v[longest]["outages"]
+        assert v[longest]["nees_bounds"] == pytest.approx(nees_bounds(v[longest]["independent_outages"]))
     # The adaptive filter as configured (the report says so below).
     assert nav["adaptive"] is params["navigate"]["adaptive"] is True
     # Each track's speed RMSE at every step, as the forecasters': the true DVL's far below the INS's at the end.
