@@ -12,7 +12,8 @@ so throughput is the median over short windows, the variants interleaved, and th
 says whether something else ran. `ratio_of_matmul_peak` is the fused step's achieved FLOP/s over the best
 dense float32 matmul's. `--bf16` also times the fused step under bf16 autocast (fp32 master
 weights), a change of numerics that training does not make. `--parts` times where a configured one-thread step
-goes: each branch, the optimiser, and one IMU-branch attention by four implementations.
+goes: each branch, the optimiser, and one IMU-branch attention by five implementations, and both models' whole
+step with the fifth, an attention whose backward is written by hand (`OwnAttention`), in place of SDPA's.
 """
 
 import argparse
@@ -34,6 +35,7 @@ from torch.func import functional_call, stack_module_state
 from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.flop_counter import FlopCounterMode
 
+from stbeamsnet.model.blocks import MultiHeadAttention
 from stbeamsnet.model.network import TABLE1, ModelConfig, STBeamsNet, count_parameters, n_input_channels
 
 # vmap has no batching rule for the CPU flash-attention kernel and falls back to a loop; that is what is measured.
@@ -113,10 +115,76 @@ def seeds_together(B: int, seconds: float, seeds: int = 3) -> dict:
     return {k: round(v, 1) for k, v in out.items()}
 
 
+class OwnAttention(torch.autograd.Function):
+    """softmax(Q K^T / sqrt(d)) V per head on (B, N, D) tensors: batched matmuls over contiguous (B h, N, d)
+    copies and a backward by hand, the candidate to SDPA's CPU flash kernel, which is tiled for long sequences
+    where the configured model's IMU branch has 39 tokens and heads of 8."""
+
+    @staticmethod
+    def forward(ctx, q, k, v, h: int):
+        B, _, D = q.shape
+        d = D // h
+
+        def heads(t):  # (B, N, D) -> (B h, N, d), contiguous
+            return t.view(B, t.shape[1], h, d).transpose(1, 2).reshape(B * h, t.shape[1], d)
+
+        q, k, v = heads(q) * d**-0.5, heads(k), heads(v)
+        p = torch.bmm(q, k.transpose(1, 2)).softmax(-1)  # (B h, Nq, Nk)
+        ctx.save_for_backward(q, k, v, p)
+        ctx.h = h
+        return torch.bmm(p, v).view(B, h, -1, d).transpose(1, 2).reshape(B, -1, D)
+
+    @staticmethod
+    def backward(ctx, do):
+        q, k, v, p = ctx.saved_tensors
+        B, _, D = do.shape
+        h, d = ctx.h, D // ctx.h
+
+        def heads(t):
+            return t.view(B, t.shape[1], h, d).transpose(1, 2).reshape(B * h, t.shape[1], d)
+
+        def merge(t):
+            return t.view(B, h, t.shape[1], d).transpose(1, 2).reshape(B, t.shape[1], D)
+
+        do = heads(do)
+        ds = torch._softmax_backward_data(torch.bmm(do, v.transpose(1, 2)), p, -1, p.dtype)
+        dq = torch.bmm(ds, k) * d**-0.5
+        return merge(dq), merge(torch.bmm(ds.transpose(1, 2), q)), merge(torch.bmm(p.transpose(1, 2), do)), None
+
+
+def own_attention_forward(self, x, y):
+    """MultiHeadAttention.forward with `OwnAttention` in place of SDPA: the same arithmetic, rounded otherwise."""
+    return self.o(OwnAttention.apply(self.q(x), self.k(y), self.v(y), self.h))
+
+
+def sdpa_or_own(model, B: int, g: torch.Generator, L: int, C: int, seconds: float, rounds: int = 6) -> dict:
+    """Returns the median ms of `model`'s fused-AdamW step with SDPA's attention and with `OwnAttention`,
+    interleaved in `rounds` rounds so that the machine's drift falls on both alike."""
+    imu, dvl, y = random_batch(B, g, L, C)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        F.mse_loss(model(imu, dvl), y).backward()
+        opt.step()
+
+    times = {"sdpa": [], "own_attention": []}
+    sdpa_forward = MultiHeadAttention.forward
+    try:
+        for _ in range(rounds):
+            for name, forward in (("sdpa", sdpa_forward), ("own_attention", own_attention_forward)):
+                MultiHeadAttention.forward = forward
+                times[name] += time_calls(step, seconds / rounds, warmup=2)
+    finally:
+        MultiHeadAttention.forward = sdpa_forward
+    return {f"step_{name}_ms": round(1e3 * statistics.median(t), 2) for name, t in times.items()}
+
+
 def step_parts(B: int, seconds: float) -> dict:
     """Returns where a configured one-thread training step goes [ms, median]: the whole fused-AdamW step, each
     branch's forward + backward, the optimiser, and one IMU-branch attention's forward + backward by SDPA's flash
-    and math backends, by plain matmuls and softmax, and by that plain attention under torch.compile."""
+    and math backends, by plain matmuls and softmax, by that plain attention under torch.compile and by
+    `OwnAttention`; then each model's whole step with SDPA against `OwnAttention` (`sdpa_or_own`)."""
     torch.set_num_threads(1)
     model = _configured(0)
     g = torch.Generator().manual_seed(0)
@@ -153,10 +221,17 @@ def step_parts(B: int, seconds: float) -> dict:
             "attention_math": lambda: sdpa(SDPBackend.MATH),
             "attention_plain": lambda: plain(q, k, v).sum().backward(),
             "attention_plain_compiled": lambda: compiled(q, k, v).sum().backward(),
+            "attention_own_backward": lambda: OwnAttention.apply(q, k, v, h).sum().backward(),
         }
     )
     out = {f"{name}_ms": round(1e3 * statistics.median(time_calls(f, seconds, 3)), 2) for name, f in parts.items()}
-    return {"tokens": N, "heads": h, **out, "attention_compile_s": round(compile_s, 1)}
+    torch.manual_seed(0)
+    table1 = STBeamsNet(TABLE1, IMU_LEN, IMU_CH, DVL_LEN, DVL_CH)
+    whole = {
+        "configured": sdpa_or_own(model, B, g, CONFIGURED_LEN, CONFIGURED_CH, 4 * seconds),
+        "table1": sdpa_or_own(table1, B, g, IMU_LEN, IMU_CH, 4 * seconds),
+    }
+    return {"tokens": N, "heads": h, **out, "attention_compile_s": round(compile_s, 1), "whole_step": whole}
 
 
 def count_flops(model, imu, dvl, y) -> tuple[int, int]:
