@@ -12,7 +12,7 @@ from stbeamsnet.evaluation.evaluate import evaluate_horizon
 from stbeamsnet.reporting.inputs import ReportPaths, read_inputs
 from stbeamsnet.reporting.numbers import fmt, gain
 from stbeamsnet.reporting.report import write_report
-from stbeamsnet.reporting.spread import lowest_per_step, speed_blocks
+from stbeamsnet.reporting.spread import lowest_per_step, nees_cell, speed_blocks
 
 STEPS = 30
 GROWTH = {"st_beamsnet": 0.004, "ma": 0.006, "oracle": 0.0}  # speed error added per step [m/s]
@@ -193,3 +193,10 @@ def test_the_lowest_speed_rmse_per_step_counts_the_aided_filters_and_names_the_s
     ]
     said = speed_blocks(horizon, nav)[0].text
     assert "at 2 of the 6 steps; the others: 2 (INS only), 3 (MA), 5-6 (MA)." in said
+
+
+def test_a_nees_inside_its_bounds_is_bold_and_one_outside_is_not():
+    assert nees_cell(2.43, 1.59, 2.46) == "**2.43** (1.59 .. 2.46)"
+    assert nees_cell(1.59, 1.59, 2.46).startswith("**1.59**")  # the bounds belong to the interval
+    assert nees_cell(3.08, 1.51, 2.56) == "3.08 (1.51 .. 2.56)"
+    assert nees_cell(1.42, 1.50, 2.57) == "1.42 (1.50 .. 2.57)"  # below them (the filter too unsure) is outside too

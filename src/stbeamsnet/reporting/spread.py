@@ -155,6 +155,12 @@ def speed_blocks(horizon: dict | None, nav: dict) -> list[Block]:
     ]
 
 
+def nees_cell(nees: float, low: float, high: float) -> str:
+    """Return a track's mean NEES beside its 95 % bounds, in bold where it is inside them."""
+    value = fmt(nees, 2)
+    return f"{f'**{value}**' if low <= nees <= high else value} ({fmt(low, 2)} .. {fmt(high, 2)})"
+
+
 def navigation_section(nav: dict | None, figures: dict[str, Path], horizon: dict | None = None) -> list[Block]:
     """Return the navigation section: every track's position error at each outage length, its NEES, the aided
     filters' speed RMSE against the forecasters' (`horizon`: horizon.json), the error against time and one outage
@@ -174,12 +180,12 @@ def navigation_section(nav: dict | None, figures: dict[str, Path], horizon: dict
             "outage, the velocity RMSE (3-D) and the mean NEES of the horizontal position with its chi-square "
             "95 % bounds: 2 degrees of freedom per independent outage, the rows counted as their effective number of "
             "outages (Kish's, as a variance scale's degrees of freedom are), since an outage's noise draws and seeds "
-            'repeat its dynamics and are no independent runs of the filter. "vs INS" and "vs MA" are the reductions '
-            "of the final error against the INS alone and the MA-aided EKF. The NEES is of the position covariance "
-            "calibrated on the fold's validation missions: each track's EKF runs through their long outages too, "
-            "and its covariance at each step is scaled by their mean NEES there over 2, times the predictive "
-            "factor nu / (nu - 2) of a mean of so few outages (the estimate is left as it was); the NEES before that "
-            "calibration stands beside it."
+            "repeat its dynamics and are no independent runs of the filter; a NEES inside its bounds is in bold. "
+            '"vs INS" and "vs MA" are the reductions of the final error against the INS alone and the MA-aided EKF. '
+            "The NEES is of the position covariance calibrated on the fold's validation missions: each track's "
+            "EKF runs through their long outages too, and its covariance at each step is scaled by their mean "
+            "NEES there over 2, times the predictive factor nu / (nu - 2) of a mean of so few outages (the "
+            "estimate is left as it was); the NEES before that calibration stands beside it."
             + (
                 " Each aided filter's covariance is first scaled through the outage by its innovations' mean NIS "
                 "over 3, at least 1 (navigate.adaptive)."
@@ -204,7 +210,7 @@ def navigation_section(nav: dict | None, figures: dict[str, Path], horizon: dict
                     fmt(cell["final_pct"], 2),
                     fmt(cell["rms_m"], 2),
                     fmt(cell["velocity_rmse_mps"], 3),
-                    f"{fmt(cell['nees'], 2)} ({fmt(low, 2)} .. {fmt(high, 2)})",
+                    nees_cell(cell["nees"], low, high),
                     fmt(cell["nees_raw"], 2) if "nees_raw" in cell else "-",
                     fmt(100 * (1 - cell["final_m"] / ins["final_m"]), 1) if ins else "-",
                     fmt(100 * (1 - cell["final_m"] / ma["final_m"]), 1) if ma else "-",
