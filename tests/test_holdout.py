@@ -469,7 +469,9 @@ def test_the_report_separates_the_folds_from_the_missions_no_choice_has_seen(sco
     last = str(result["navigation"]["outage_s"][-1])
     for scores in result["navigation"]["tracks"].values():  # each track's NEES beside its own bounds
         low, high = scores[last]["nees_bounds"]
-        assert f"| {scores[last]['nees']:.1f} ({low:.2f} .. {high:.2f}) |" in text
+        value = f"{scores[last]['nees']:.2f}"
+        cell = f"**{value}**" if low <= scores[last]["nees"] <= high else value
+        assert f"| {cell} ({low:.2f} .. {high:.2f}) |" in text
         assert scores[last]["independent_outages"] <= scores[last]["outages"]
 
 

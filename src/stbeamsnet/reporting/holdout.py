@@ -8,7 +8,7 @@ import numpy as np
 from stbeamsnet.data.levelling import label
 from stbeamsnet.names import ORACLE, track_label
 from stbeamsnet.names import label as method_label
-from stbeamsnet.reporting.spread import lowest_sentence
+from stbeamsnet.reporting.spread import lowest_sentence, nees_cell
 
 TITLE = "Missions no choice has seen"
 RULE = "a new holdout.seed for every new configuration; never tune on it"
@@ -146,7 +146,8 @@ def navigation_markdown(navigation: dict) -> list[str]:
         "standard deviation. The "
         "folds' figures are the navigate stage's (navigation.json). Final horizontal position error [m] (RMS over "
         f"the outages); the hold-out's in % of the distance travelled and its mean NEES after {last} s with its 95 % "
-        "bounds (of the effective number of independent outages: an outage's draws and runs repeat its dynamics), "
+        "bounds (of the effective number of independent outages: an outage's draws and runs repeat its dynamics; "
+        "in bold inside them), "
         + (
             "its position covariance scaled per step as each run's fold calibrated it on its validation missions."
             if navigation.get("nees_calibrated")
@@ -160,8 +161,7 @@ def navigation_markdown(navigation: dict) -> list[str]:
     for t, v in tracks.items():
         f = folds.get(t)
         cells = [f"{f[L]['final_m']:.2f}" if f and L in f else "n/a" for L in lengths]
-        low, high = v[last]["nees_bounds"]
-        nees = f"{v[last]['nees']:.1f} ({low:.2f} .. {high:.2f})"
+        nees = nees_cell(v[last]["nees"], *v[last]["nees_bounds"])
         cells += [f"{v[L]['final_m']:.2f}" for L in lengths] + [f"{v[last]['final_pct']:.1f}", nees]
         lines.append(f"| {track_label(t)} | " + " | ".join(cells) + " |")
     return lines
