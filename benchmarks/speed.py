@@ -53,10 +53,10 @@ def random_batch(B: int, g: torch.Generator, L: int = IMU_LEN, C: int = IMU_CH):
     return imu, dvl, torch.randn(B, 3, generator=g)
 
 
-def fused_step(model, B: int, g: torch.Generator):
-    """Returns one fused-AdamW + MSE training step of the configured `model` on a random batch of B, its batch
-    (imu, dvl) and its optimiser."""
-    imu, dvl, y = random_batch(B, g, CONFIGURED_LEN, CONFIGURED_CH)
+def fused_step(model, B: int, g: torch.Generator, L: int = CONFIGURED_LEN, C: int = CONFIGURED_CH):
+    """Returns one fused-AdamW + MSE training step of `model` (the configured one's IMU shape unless L, C say
+    otherwise) on a random batch of B, its batch (imu, dvl) and its optimiser."""
+    imu, dvl, y = random_batch(B, g, L, C)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True)
 
     def step():
@@ -160,14 +160,7 @@ def own_attention_forward(self, x, y):
 def sdpa_or_own(model, B: int, g: torch.Generator, L: int, C: int, seconds: float, rounds: int = 6) -> dict:
     """Returns the median ms of `model`'s fused-AdamW step with SDPA's attention and with `OwnAttention`,
     interleaved in `rounds` rounds so that the machine's drift falls on both alike."""
-    imu, dvl, y = random_batch(B, g, L, C)
-    opt = torch.optim.AdamW(model.parameters(), lr=1e-3, fused=True)
-
-    def step():
-        opt.zero_grad(set_to_none=True)
-        F.mse_loss(model(imu, dvl), y).backward()
-        opt.step()
-
+    step, _, _ = fused_step(model, B, g, L, C)
     times = {"sdpa": [], "own_attention": []}
     sdpa_forward = MultiHeadAttention.forward
     try:
