@@ -1,0 +1,159 @@
+"""Print the train stage's throughput of configured runs on this machine, this commit's against an older one's.
+
+    python benchmarks/train_speed.py [--against f11bd82] [--fold Trajectory1] [--runs 4]
+
+Each commit is checked out in a worktree of its own under a temporary folder, builds its data with its own
+`dvc repro split`, and trains `--runs` configured runs (seeds 42, 43, ...) of one fold the way its train stage
+does: the older one as one process per run, as its DVC matrix ran them, this one in one process
+(`train.fold=<fold> train.setup=configured`, `train.jobs` of them side by side). What is timed is each
+command's wall clock, imports, training, forecasting, export and MLflow included: what a user waits for.
+samples/s = runs x fit samples x max_epochs / wall. The two datasets must hold the same arrays of the same
+shapes, so that each run trains on as many samples of the same size; the arrays whose values differ are
+printed (f11bd82's levelled acceleration, dataset.levelling, came from another filter). `--against f11bd82` is
+the main that issue 30 measured. Run it on an idle machine (the load average at the start is printed); it takes
+about five minutes.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from stbeamsnet.config import load_params
+from stbeamsnet.data.samples import load
+from stbeamsnet.data.split import fold_samples, read_folds
+
+ROOT = Path(__file__).resolve().parents[1]
+CFG = ["--config-dir", ".", "--config-name", "params"]
+
+
+def environment(tree: Path) -> dict:
+    """The shell environment of a worktree: its own sources first, this interpreter's tools on PATH."""
+    bin_dir = str(Path(sys.executable).parent)
+    return {**os.environ, "PYTHONPATH": f"{tree / 'src'}:{tree}", "PATH": f"{bin_dir}:{os.environ['PATH']}"}
+
+
+def timed(cmd: list[str], tree: Path, log: Path) -> float:
+    """Run cmd in the worktree, its output to log; return its wall clock [s]."""
+    t0 = time.perf_counter()
+    with open(log, "w") as out:
+        done = subprocess.run(cmd, cwd=tree, env=environment(tree), stdout=out, stderr=subprocess.STDOUT)
+    if done.returncode:
+        raise SystemExit(f"{' '.join(cmd)} failed in {tree} (exit {done.returncode}): see {log}")
+    return time.perf_counter() - t0
+
+
+def checkout(commit: str, tree: Path) -> None:
+    subprocess.run(
+        ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), commit], check=True, capture_output=True
+    )
+    timed([sys.executable, "-m", "dvc", "repro", "split"], tree, tree.parent / f"{tree.name}.data.log")
+
+
+def differing(a: Path, b: Path) -> list[str]:
+    """Return the arrays whose values differ between two datasets; exit unless they hold the same arrays and shapes."""
+    x, y = np.load(a), np.load(b)
+    shapes = {k: x[k].shape for k in x.files}, {k: y[k].shape for k in y.files}
+    if shapes[0] != shapes[1]:
+        raise SystemExit(f"{a} and {b} hold different arrays or shapes: their runs do not train the same work")
+    return [k for k in sorted(x.files) if not np.array_equal(x[k], y[k])]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--against", default="f11bd82", help="the older commit (default: issue 30's main)")
+    parser.add_argument("--fold", default="Trajectory1")
+    parser.add_argument("--runs", type=int, default=4, help="configured runs (seeds 42, 43, ...) of the fold")
+    args = parser.parse_args()
+    seeds = [42 + i for i in range(args.runs)]
+    listed = f"train.seeds=[{','.join(map(str, seeds))}]"  # a run's seed must be one of train.seeds
+    load_1min = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="train_speed_") as tmp:
+        base, head = Path(tmp) / "base", Path(tmp) / "head"
+        try:
+            checkout(args.against, base)
+            checkout("HEAD", head)
+            params = {name: load_params(tree / "params.yaml") for name, tree in (("base", base), ("head", head))}
+            data = [
+                tree / params[name]["paths"]["dataset"] / "samples.npz"
+                for name, tree in (("base", base), ("head", head))
+            ]
+            changed = differing(*data)
+            p = params["head"]
+            samples = load(data[1])
+            fold = read_folds(head / p["paths"]["split"])[args.fold]
+            n_fit = len(fold_samples(samples, fold, p["dataset"]["train_on"])[0]["imu"])
+            base_walls = [
+                timed(
+                    [
+                        sys.executable,
+                        "-m",
+                        "pipeline.train",
+                        *CFG,
+                        f"train.fold={args.fold}",
+                        listed,
+                        f"train.seed={s}",
+                    ],
+                    base,
+                    Path(tmp) / f"base_{s}.log",
+                )
+                for s in seeds
+            ]
+            head_wall = timed(
+                [
+                    sys.executable,
+                    "-m",
+                    "pipeline.train",
+                    *CFG,
+                    f"train.fold={args.fold}",
+                    "train.setup=configured",
+                    listed,
+                ],
+                head,
+                Path(tmp) / "head.log",
+            )
+        finally:
+            for tree in (base, head):
+                subprocess.run(
+                    ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True
+                )
+    trained = {name: args.runs * n_fit * params[name]["train"]["max_epochs"] for name in params}
+    rate = {"base": trained["base"] / sum(base_walls), "head": trained["head"] / head_wall}
+    print(
+        json.dumps(
+            {
+                "machine": f"{os.uname().machine}, {os.cpu_count()} threads",
+                "loadavg_1min_at_start": round(load_1min, 2),
+                "fold": args.fold,
+                "fit_samples": n_fit,
+                "dataset_arrays_that_differ": changed,
+                "against": args.against,
+                "base": {
+                    "threads": params["base"]["train"]["threads"],
+                    "max_epochs": params["base"]["train"]["max_epochs"],
+                    "run_walls_s": [round(w, 1) for w in base_walls],
+                    "samples_per_s": round(rate["base"], 1),
+                },
+                "head": {
+                    "threads": p["train"]["threads"],
+                    "jobs": p["train"].get("jobs", 1),
+                    "max_epochs": p["train"]["max_epochs"],
+                    "wall_s": round(head_wall, 1),
+                    "per_run_s": round(head_wall / args.runs, 1),
+                    "samples_per_s": round(rate["head"], 1),
+                },
+                "ratio": round(rate["head"] / rate["base"], 2),
+            },
+            indent=2,
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
