@@ -1,17 +1,20 @@
 """Print the train stage's throughput of configured runs on this machine, this commit's against an older one's.
 
-    python benchmarks/train_speed.py [--against f11bd82] [--fold Trajectory1] [--runs 4]
+    python benchmarks/train_speed.py [--against f11bd82] [--fold Trajectory1] [--runs 27] [--base-runs 4]
 
 Each commit is checked out in a worktree of its own under a temporary folder, builds its data with its own
-`dvc repro split`, and trains `--runs` configured runs (seeds 42, 43, ...) of one fold the way its train stage
-does: the older one as one process per run, as its DVC matrix ran them, this one in one process
-(`train.fold=<fold> train.setup=configured`, `train.jobs` of them side by side). What is timed is each
-command's wall clock, imports, training, forecasting, export and MLflow included: what a user waits for.
-samples/s = runs x fit samples x max_epochs / wall. The two datasets must hold the same arrays of the same
-shapes, so that each run trains on as many samples of the same size; the arrays whose values differ are
-printed (f11bd82's levelled acceleration, dataset.levelling, came from another filter). `--against f11bd82` is
-the main that issue 30 measured. Run it on an idle machine (the load average at the start is printed); it takes
-about five minutes.
+`dvc repro split`, and trains configured runs of one fold (seeds 42, 43, ...) the way its train stage does. The
+older one runs one process per run, as its DVC matrix did, so its throughput does not depend on how many runs it
+trains: `--base-runs` of them, half before this commit's and half after, since the machine's speed drifts over
+minutes. This one runs `--runs` in one process (`train.fold=<fold> train.setup=configured`, `train.jobs` of them
+side by side), by default the 27 configured runs that the default train stage trains in its one process (9 folds
+x 3 seeds, beside the paper setup's 9). What is timed is each command's wall clock, imports, training,
+forecasting, export and MLflow included: what a user waits for. samples/s = runs x fit samples x max_epochs /
+wall. The two datasets must hold the same arrays of the same shapes, so that each run trains on as many samples
+of the same size; the arrays whose values differ are printed (f11bd82's levelled acceleration,
+dataset.levelling, came from another filter). `--against f11bd82` is the main that issue 30 measured. Run it on
+an idle machine (the load average at the start is printed); with the defaults it takes about 10 minutes on 2
+cores.
 """
 
 import argparse
@@ -69,10 +72,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--against", default="f11bd82", help="the older commit (default: issue 30's main)")
     parser.add_argument("--fold", default="Trajectory1")
-    parser.add_argument("--runs", type=int, default=4, help="configured runs (seeds 42, 43, ...) of the fold")
+    parser.add_argument(
+        "--runs", type=int, default=27, help="this commit's configured runs of the fold, in one process"
+    )
+    parser.add_argument("--base-runs", type=int, default=4, help="the older commit's, one process each")
     args = parser.parse_args()
-    seeds = [42 + i for i in range(args.runs)]
+    seeds = [42 + i for i in range(max(args.runs, args.base_runs))]
     listed = f"train.seeds=[{','.join(map(str, seeds))}]"  # a run's seed must be one of train.seeds
+    head_seeds = f"train.seeds=[{','.join(map(str, seeds[: args.runs]))}]"
     load_1min = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="train_speed_") as tmp:
         base, head = Path(tmp) / "base", Path(tmp) / "head"
@@ -89,22 +96,14 @@ def main() -> None:
             samples = load(data[1])
             fold = read_folds(head / p["paths"]["split"])[args.fold]
             n_fit = len(fold_samples(samples, fold, p["dataset"]["train_on"])[0]["imu"])
-            base_walls = [
-                timed(
-                    [
-                        sys.executable,
-                        "-m",
-                        "pipeline.train",
-                        *CFG,
-                        f"train.fold={args.fold}",
-                        listed,
-                        f"train.seed={s}",
-                    ],
-                    base,
-                    Path(tmp) / f"base_{s}.log",
-                )
-                for s in seeds
-            ]
+
+            def base_run(seed: int) -> float:
+                cmd = [sys.executable, "-m", "pipeline.train", *CFG, f"train.fold={args.fold}", listed]
+                return timed([*cmd, f"train.seed={seed}"], base, Path(tmp) / f"base_{seed}.log")
+
+            # The machine's speed drifts over minutes: half the older runs before this commit's, half after.
+            half = args.base_runs // 2
+            base_walls = [base_run(s) for s in seeds[:half]]
             head_wall = timed(
                 [
                     sys.executable,
@@ -113,17 +112,19 @@ def main() -> None:
                     *CFG,
                     f"train.fold={args.fold}",
                     "train.setup=configured",
-                    listed,
+                    head_seeds,
                 ],
                 head,
                 Path(tmp) / "head.log",
             )
+            base_walls += [base_run(s) for s in seeds[half : args.base_runs]]
         finally:
             for tree in (base, head):
                 subprocess.run(
                     ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True
                 )
-    trained = {name: args.runs * n_fit * params[name]["train"]["max_epochs"] for name in params}
+    runs = {"base": args.base_runs, "head": args.runs}
+    trained = {name: runs[name] * n_fit * params[name]["train"]["max_epochs"] for name in params}
     rate = {"base": trained["base"] / sum(base_walls), "head": trained["head"] / head_wall}
     print(
         json.dumps(
@@ -144,6 +145,7 @@ def main() -> None:
                     "threads": p["train"]["threads"],
                     "jobs": p["train"].get("jobs", 1),
                     "max_epochs": p["train"]["max_epochs"],
+                    "runs": args.runs,
                     "wall_s": round(head_wall, 1),
                     "per_run_s": round(head_wall / args.runs, 1),
                     "samples_per_s": round(rate["head"], 1),
