@@ -218,7 +218,7 @@ def improvement_figure(
 ) -> Path:
     """Write each method's improvement over MA [%] on every fold as a point with its CI bar, methods side by side."""
     folds = list(dict.fromkeys(f for per_fold in gains.values() for f in per_fold))
-    fig, ax = plt.subplots(figsize=(max(6.4, 0.8 * len(folds) + 2), 3.6))
+    fig, ax = plt.subplots(figsize=(max(6.4, 0.8 * len(folds) + 2) + 2.4, 3.6), layout="constrained")
     width = 0.8 / max(len(gains), 1)
     for i, (method, per_fold) in enumerate(gains.items()):
         x = np.array([folds.index(f) for f in per_fold]) + (i - (len(gains) - 1) / 2) * width
@@ -230,9 +230,8 @@ def improvement_figure(
     ax.set_xticks(range(len(folds)), folds, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("improvement over MA [%]")
     ax.set_title("Per test mission: improvement over MA, 95 % CI", fontsize=10)
-    ax.legend(fontsize=8)
+    fig.legend(loc="outside right upper", fontsize=8)  # beside the axes: inside, it hid the low bars of a mission
     ax.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
     return save(fig, path)
 
 
