@@ -47,15 +47,19 @@ def timed(cmd: list[str], tree: Path, log: Path) -> float:
     t0 = time.perf_counter()
     with open(log, "w") as out:
         done = subprocess.run(cmd, cwd=tree, env=environment(tree), stdout=out, stderr=subprocess.STDOUT)
-    if done.returncode:
-        raise SystemExit(f"{' '.join(cmd)} failed in {tree} (exit {done.returncode}): see {log}")
+    if done.returncode:  # the log goes with the temporary folder: its last line comes along
+        last = (log.read_text().strip().splitlines() or ["no output"])[-1]
+        raise SystemExit(f"{' '.join(cmd[1:])} failed at {tree.name} (exit {done.returncode}): {last}")
     return time.perf_counter() - t0
 
 
 def checkout(commit: str, tree: Path) -> None:
-    subprocess.run(
-        ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), commit], check=True, capture_output=True
+    """Check `commit` out at `tree` and build its data."""
+    added = subprocess.run(
+        ["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), commit], capture_output=True, text=True
     )
+    if added.returncode:
+        raise SystemExit(f"{commit}: git cannot check it out: {(added.stderr.strip().splitlines() or ['?'])[-1]}")
     timed([sys.executable, "-m", "dvc", "repro", "split"], tree, tree.parent / f"{tree.name}.data.log")
 
 
@@ -94,7 +98,10 @@ def main() -> None:
             changed = differing(*data)
             p = params["head"]
             samples = load(data[1])
-            fold = read_folds(head / p["paths"]["split"])[args.fold]
+            folds = read_folds(head / p["paths"]["split"])
+            if args.fold not in folds:
+                raise SystemExit(f"--fold {args.fold}: no such fold; the folds are {', '.join(folds)}")
+            fold = folds[args.fold]
             n_fit = len(fold_samples(samples, fold, p["dataset"]["train_on"])[0]["imu"])
 
             def base_run(seed: int) -> float:
