@@ -10,11 +10,11 @@ minutes. This one runs `--runs` in one process (`train.fold=<fold> train.setup=c
 side by side), by default the 27 configured runs that the default train stage trains in its one process (9 folds
 x 3 seeds, beside the paper setup's 9). What is timed is each command's wall clock, imports, training,
 forecasting, export and MLflow included: what a user waits for. samples/s = runs x fit samples x max_epochs /
-wall. The two datasets must hold the same arrays of the same shapes, so that each run trains on as many samples
-of the same size; the arrays whose values differ are printed (f11bd82's levelled acceleration,
-dataset.levelling, came from another filter). `--against f11bd82` is the main that issue 30 measured. Run it on
-an idle machine (the load average at the start is printed); with the defaults it takes about 10 minutes on 2
-cores.
+wall. The two datasets must hold the same arrays of the same shapes and the fold must fit as many samples at
+both, so that each run trains on as many samples of the same size; the arrays whose values differ are printed
+(f11bd82's levelled acceleration, dataset.levelling, came from another filter). `--against f11bd82` is the main
+that issue 30 measured. Run it on an idle machine (the load average at the start is printed); with the defaults
+it takes about 10 minutes on 2 cores.
 """
 
 import argparse
@@ -72,6 +72,15 @@ def differing(a: Path, b: Path) -> list[str]:
     return [k for k in sorted(x.files) if not np.array_equal(x[k], y[k])]
 
 
+def fit_samples(tree: Path, params: dict, name: str) -> int:
+    """Return how many samples the fold `name` of a worktree's split trains on."""
+    folds = read_folds(tree / params["paths"]["split"])
+    if name not in folds:
+        raise SystemExit(f"--fold {name}: no such fold; the folds are {', '.join(folds)}")
+    samples = load(tree / params["paths"]["dataset"] / "samples.npz")
+    return len(fold_samples(samples, folds[name], params["dataset"]["train_on"])[0]["imu"])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--against", default="f11bd82", help="the older commit (default: issue 30's main)")
@@ -97,12 +106,12 @@ def main() -> None:
             ]
             changed = differing(*data)
             p = params["head"]
-            samples = load(data[1])
-            folds = read_folds(head / p["paths"]["split"])
-            if args.fold not in folds:
-                raise SystemExit(f"--fold {args.fold}: no such fold; the folds are {', '.join(folds)}")
-            fold = folds[args.fold]
-            n_fit = len(fold_samples(samples, fold, p["dataset"]["train_on"])[0]["imu"])
+            n_fit = {
+                name: fit_samples(tree, params[name], args.fold) for name, tree in (("base", base), ("head", head))
+            }
+            if n_fit["base"] != n_fit["head"]:
+                raise SystemExit(f"{args.fold}: {args.against} fits {n_fit['base']} samples, HEAD {n_fit['head']}")
+            n_fit = n_fit["head"]
 
             def base_run(seed: int) -> float:
                 cmd = [sys.executable, "-m", "pipeline.train", *CFG, f"train.fold={args.fold}", listed]
