@@ -112,7 +112,7 @@ split:
   - Trajectory7
   - Trajectory8
   - Trajectory9
-  n_val: 1
+  n_val: 2
 model:
   alpha: 2
   beta: 1
@@ -192,7 +192,7 @@ evaluate:
   block_epochs: 10
   prior_epochs: 10
 holdout:
-  seed: 3046
+  seed: 3047
   n_missions: 9
   dir: data/holdout
   out_md: reports/holdout.md

@@ -30,7 +30,9 @@ SHOWN = (1, 10, 30, 60)  # steps printed (those within the outages)
 
 
 def pair_coverage(fitted: pd.DataFrame, scored: pd.DataFrame, method: str, t: bool) -> dict[int, list[float]]:
-    """Return per shown step the coverage [%] of each level on `scored` of `method` calibrated on `fitted`."""
+    """Return per shown step the coverage [%] of each level on `scored` of `method` calibrated on `fitted`, on the
+    missions of `scored` that `fitted` does not hold (with split.n_val of 2 or more, folds share missions)."""
+    scored = scored[~scored["mission"].isin(set(fitted["mission"]))]
     table = calibrate(scored, variance_scales(fitted), variance_dof(fitted) if t else None)
     e, sigma = errors(table, method)
     nu, step = dof(table, method), table["step"].to_numpy()

@@ -9,8 +9,10 @@ by the mean NEES of the same fold's tracks through that validation mission (navi
 Here each fold a plays the fold and every other fold b's validation mission the test mission: b's long-outage
 table (the first seed's models, recomputed as the train stage does) is adapted with a's residual variances and
 calibrated with a's scales, its tracks run, and their NEES scaled by a's. Printed per track: the mean NEES after
-each navigate.outage_s, uncalibrated, calibrated by a's mean NEES over 2 alone, and by that times its predictive
-factor (the stage's), averaged over the (a, b) pairs; a consistent filter's is 2.
+each navigate.outage_s, uncalibrated, calibrated by a's mean NEES over 2 alone, by that times its predictive
+factor, and by that times the between-missions factor as well (the stage's; 1 with one validation mission a
+fold), averaged over the (a, b) pairs; a consistent filter's is 2. With `split.n_val` of 2 or more, b's missions
+that are a's validation missions too are left out of b's.
 Its first version scored b's tracks with the sigmas b's own validation mission calibrated, which hid how much a
 mission's forecast errors differ from another's (its aided tracks' figures were 2.0 to 3.7 on the simulator where
 the test folds' are 2.7 to 7.3). No test mission is read.
@@ -31,7 +33,7 @@ from stbeamsnet.evaluation.coverage import calibrate, variance_scales
 from stbeamsnet.evaluation.kalman import KalmanFilter
 from stbeamsnet.io import read_json
 from stbeamsnet.names import MODEL, run_name, track_label
-from stbeamsnet.navigation.consistency import mean_scale
+from stbeamsnet.navigation.consistency import between_missions_factor, mean_scale
 from stbeamsnet.navigation.outages import (
     fold_offsets,
     offsets_without,
@@ -74,20 +76,26 @@ def main() -> None:
     scales = {a: variance_scales(adapted[a]) for a in tables}
 
     def nees(a: str, b: str) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """b's validation tracks with a's calibration: per track its NEES (K, L), b's outages pooled, and each row's
-        outage (K,)."""
+        """b's validation tracks with a's calibration, on b's missions that are not a's validation missions (all of
+        them for a = b): per track its NEES (K, L), those outages pooled, and each row's outage (K,)."""
         table = calibrate(adapt(tables[b], residuals[b], c[a], nu0), scales[a])
+        if a != b:
+            table = table[~table["mission"].isin(set(tables[a]["mission"]))].reset_index(drop=True)
+        if table.empty:
+            return {}, np.array([])
         _, methods = run_methods(table, MODEL, True)
         parts, outages = table_nees(table, kfs[b], samples, ingested, methods, offsets[b], adaptive)
         return {t: np.concatenate(p) for t, p in parts.items()}, np.concatenate(outages)
 
     own = {a: nees(a, a) for a in tables}  # what the navigate stage scales fold a's covariance by
     fitted = {a: {t: mean_scale([v], [own[a][1]]) for t, v in own[a][0].items()} for a in tables}
+    between = {a: {t: between_missions_factor(v, own[a][1]) for t, v in own[a][0].items()} for a in tables}
     plain = {a: {t: v.mean(axis=0) / 2 for t, v in own[a][0].items()} for a in tables}  # without predictive_factor
     print(f"fitted {len(fitted)} folds' position covariance scales", flush=True)
     lengths = nav["outage_s"]
     raw = {t: {L: [] for L in lengths} for t in own[next(iter(own))][0]}
     by_plain = {t: {L: [] for L in lengths} for t in raw}
+    within = {t: {L: [] for L in lengths} for t in raw}
     scored = {t: {L: [] for L in lengths} for t in raw}
     for a in tables:
         for b in tables:
@@ -97,18 +105,19 @@ def main() -> None:
                 for L in lengths:
                     raw[t][L].append(v[:, L - 1].mean())
                     by_plain[t][L].append(v[:, L - 1].mean() / plain[a][t][L - 1])
+                    within[t][L].append(v[:, L - 1].mean() / (fitted[a][t][L - 1] / between[a][t][L - 1]))
                     scored[t][L].append(v[:, L - 1].mean() / fitted[a][t][L - 1])
         print(f"{a}: scored on the other folds' validation missions", flush=True)
     print("\nMean NEES after each outage length (a consistent filter's: 2): uncalibrated -> calibrated on another")
-    print("fold's validation missions by their mean NEES over 2 alone -> and by its predictive factor, as the stage")
-    print(f"does (evaluate.prior_epochs = {nu0}, navigate.adaptive = {str(adaptive).lower()}).")
-    print("\n| track | " + " | ".join(f"{L} s" for L in lengths) + " |")
-    print("|---|" + "---|" * len(lengths))
+    print("fold's validation missions by their mean NEES over 2 alone -> by that times its predictive factor -> and")
+    print("times the between-missions factor, as the stage does (evaluate.prior_epochs = ", end="")
+    print(f"{nu0}, navigate.adaptive = {str(adaptive).lower()}, split.n_val = {params['split']['n_val']}).")
+    print("\n| track | " + " | ".join(f"{L} s" for L in lengths) + " | between-missions factor (fold range) |")
+    print("|---|" + "---|" * (len(lengths) + 1))
     for t in raw:
-        cells = [
-            f"{np.mean(raw[t][L]):.2f} -> {np.mean(by_plain[t][L]):.2f} -> {np.mean(scored[t][L]):.2f}" for L in lengths
-        ]
-        print(f"| {track_label(t)} | " + " | ".join(cells) + " |")
+        cells = [" -> ".join(f"{np.mean(x[t][L]):.2f}" for x in (raw, by_plain, within, scored)) for L in lengths]
+        factors = [float(between[a][t][0]) for a in tables]
+        print(f"| {track_label(t)} | " + " | ".join(cells) + f" | {min(factors):.2f} .. {max(factors):.2f} |")
 
 
 if __name__ == "__main__":

@@ -102,7 +102,8 @@ navigate:                 # the vehicle's position through those outages, an EKF
 
 split:
   test_missions: [Trajectory1, Trajectory2, Trajectory3, Trajectory4, Trajectory5, Trajectory6, Trajectory7, Trajectory8, Trajectory9]
-  n_val: 1                # validation missions for early stopping, taken from the training missions
+  n_val: 2                # validation missions (early stopping, calibration), taken from the training missions: two, so that
+                          # how much missions differ can be told (navigation/consistency.py, between_missions_factor)
 
 model:                    # Table 1's block layout, sized for the 20-minute budget (docs/verdict.md); paper_setup keeps Table 1
   alpha: 2
@@ -166,7 +167,7 @@ evaluate:
                           # this many epochs (evaluation/adaptive.py; chosen by validation); null: the fold's scales alone
 
 holdout:                  # `make holdout` after `make repro`: the frozen configuration scored, once, on missions no choice has seen
-  seed: 3046              # the hold-out's simulate seed: a fresh one for every new configuration; never tuned on (a
+  seed: 3047              # the hold-out's simulate seed: a fresh one for every new configuration; never tuned on (a
                           # section of its own, not simulate.*: changing it changes no DVC stage's params)
   n_missions: 9           # simulated with simulate.* and this seed, named Holdout1..N (as many as the folds)
   dir: data/holdout       # raw/ (the simulator's layout), ingested/, dataset/

@@ -6,6 +6,7 @@ simulate:
   duration_s: 80.0
 split:                    # two folds: the third mission only trains and validates
   test_missions: [Trajectory1, Trajectory2]
+  n_val: 1                # three missions leave one to validate
 model:
   D: 16
   h: 2

@@ -86,7 +86,7 @@ PREFIX = "Holdout"  # the hold-out's missions are Holdout1..N, never a developme
 
 @dataclass(frozen=True)
 class HoldoutConfig:
-    seed: int = 3046  # the hold-out's simulate seed: a fresh seed for every new configuration; never tuned on
+    seed: int = 3047  # the hold-out's simulate seed: a fresh seed for every new configuration; never tuned on
     n_missions: int = 9
     dir: str = "data/holdout"  # raw/ (the simulator's TrajectoryK layout), ingested/ and dataset/ (HoldoutK)
     out_md: str = "reports/holdout.md"

@@ -184,8 +184,10 @@ def navigation_section(nav: dict | None, figures: dict[str, Path], horizon: dict
             '"vs INS" and "vs MA" are the reductions of the final error against the INS alone and the MA-aided EKF. '
             "The NEES is of the position covariance calibrated on the fold's validation missions: each track's "
             "EKF runs through their long outages too, and its covariance at each step is scaled by their mean "
-            "NEES there over 2, times the predictive factor nu / (nu - 2) of a mean of so few outages (the "
-            "estimate is left as it was); the NEES before that calibration stands beside it."
+            "NEES there over 2, times the predictive factor nu / (nu - 2) of a mean of so few outages and, with two "
+            "validation missions or more, times exp(tau^2 / n) for how much those n missions differ (tau^2 the "
+            "variance of the log of their own mean NEES, less its sampling; the estimate is left as it was); the "
+            "NEES before that calibration stands beside it."
             + (
                 " Each aided filter's covariance is first scaled through the outage by its innovations' mean NIS "
                 "over 3, at least 1 (navigate.adaptive)."
