@@ -2,9 +2,11 @@
 that a mean of few outages' NEES calls for on a new outage."""
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from stbeamsnet.navigation.consistency import MIN_DOF, between_missions_factor, mean_scale, predictive_factor
+from stbeamsnet.navigation.outages import outage_names
 
 
 def test_the_factor_is_satterthwaites_by_hand_and_noise_draws_that_repeat_their_outage_add_nothing():
@@ -75,3 +77,16 @@ def test_with_missions_of_their_own_level_the_factor_brings_a_new_missions_mean_
     # tau^2 from one pair of missions is itself noisy (one degree of freedom), so some excess is left: 2.15 here.
     assert np.mean(scaled) - 2.0 < 0.5 * (np.mean(without) - 2.0)
     assert np.mean(scaled) == pytest.approx(2.0, abs=0.2)
+
+
+def test_a_long_outage_tables_rows_are_named_by_mission_so_that_two_validation_missions_are_told_apart():
+    # Two missions' long outages of 3 steps, two outages and two draws each, as the train stage writes them.
+    rows = [(m, k, d, s) for m in ("Trajectory2", "Trajectory3") for k in (0, 1) for d in (0, 1) for s in (1, 2, 3)]
+    table = pd.DataFrame(rows, columns=["mission", "outage", "draw", "step"])
+    names = outage_names(table)
+    assert names.tolist() == [f"Trajectory{m}:{k}" for m in (2, 3) for k in (0, 1) for _ in (0, 1)]
+    # Mission 3's NEES four times mission 2's: the scale takes the factor of their spread, which one mission lacks.
+    nees = np.where(np.char.startswith(names.astype(str), "Trajectory3"), 8.0, 2.0)[:, None] * np.ones((1, 3))
+    both, alone = mean_scale([nees], [names]), mean_scale([nees[:4]], [names[:4]])
+    assert both == pytest.approx(5.0 / 2 * predictive_factor(nees, names) * np.exp(np.log(4) ** 2 / 4))
+    assert alone == pytest.approx(np.ones(3))
