@@ -29,6 +29,8 @@ def test_folds_refuse_unknown_missions_and_impossible_validation():
     # Three missions leave one to validate, and the error says how to ask for it.
     with pytest.raises(ConfigError, match=r"between 1 and 1 for 3 missions, got 2 \(-S split.n_val=1"):
         make_folds(MISSIONS[:3], MISSIONS[:2], 2)
+    with pytest.raises(ConfigError, match=r"got 0$"):  # too few validation missions: no hint to lower it
+        make_folds(MISSIONS, MISSIONS, 0)
 
 
 def test_no_test_sample_reaches_training_validation_or_statistics(tmp_path):

@@ -38,7 +38,7 @@ def make_folds(missions: list[str], test_missions: list[str], n_val: int) -> lis
     if not 1 <= n_val <= len(missions) - 2:
         raise ConfigError(
             f"split.n_val must be between 1 and {len(missions) - 2} for {len(missions)} missions, got {n_val}"
-            + (" (-S split.n_val=1 for so few missions)" if len(missions) >= 3 else "")
+            + (" (-S split.n_val=1 for so few missions)" if n_val > len(missions) - 2 >= 1 else "")
         )
     folds = []
     for test in test_missions:
